@@ -1,0 +1,23 @@
+//! # vistir
+//!
+//! A verification-first testbench for navigating an inspector spacecraft around an unknown
+//! target satellite with visible (VIS) and thermal-infrared (TIR) cameras, after
+//! *Visible/Thermal-Infrared Fusion for Navigation around an Unknown Target* (the paper in
+//! `shared/paper`).
+//!
+//! The pipeline runs bottom-up through these modules: [`frames`] (typed poses and Lie groups) →
+//! [`orbit`] (HCW, two-body + J2, Sun, eclipse) → [`scenario`] (the scenario files and their
+//! ground truth) and [`imu`] (the relative accelerometer and gyro) → rendering, image processing,
+//! fusion, SLAM and evaluation (later stages) → [`io`] and [`report`] (files, plots). Each stage
+//! is a plain function of plain values, so each can be run and checked on its own, and each is
+//! cross-checked against an independent reference tool in `tests/`.
+
+pub mod frames;
+pub mod imu;
+pub mod io;
+pub mod orbit;
+pub mod report;
+pub mod scenario;
+
+#[doc(hidden)]
+pub mod testing;

@@ -1,0 +1,299 @@
+//! The `vistir` command line: a thin layer over the library.
+
+use std::io::{BufWriter, Write};
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+use anyhow::Context;
+use clap::{Parser, Subcommand};
+use indicatif::{ProgressBar, ProgressStyle};
+use plotters::style::RGBColor;
+
+use vistir::imu::ImuSimulator;
+use vistir::io::{StagedDir, csv, tum};
+use vistir::report::plots::{Line3, Series, plot_series, plot_trajectory_3d};
+use vistir::scenario::{BUILTIN, DEFAULT_SCENARIO, Scenario, TruthSeries, generate_truth};
+
+/// vistir: VIS/TIR fusion navigation testbench for an inspector around a target satellite.
+///
+/// Start with `vistir scenario list`, look at one with `vistir scenario show 15m-range`, then
+/// make its ground truth with `vistir truth --out out/15m-range`.
+#[derive(Parser)]
+#[command(name = "vistir", version, about, long_about = None, propagate_version = true)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// List or inspect scenarios (the paper's six are built in).
+    Scenario {
+        #[command(subcommand)]
+        action: ScenarioAction,
+    },
+    /// Propagate a scenario and write its ground truth: truth.tum, truth.csv, imu.csv, plots.
+    ///
+    /// The output folder appears only when everything in it has been written; an existing
+    /// folder is never touched unless --overwrite is given (and then replaced only at the end).
+    Truth {
+        /// A built-in scenario name or a path to a scenario TOML file.
+        #[arg(long, short, default_value = DEFAULT_SCENARIO)]
+        scenario: String,
+        /// Output folder (created; must not exist unless --overwrite).
+        #[arg(long, short)]
+        out: PathBuf,
+        /// Replace an existing output folder once the new one is complete.
+        #[arg(long)]
+        overwrite: bool,
+        /// Skip the PNG/SVG plots.
+        #[arg(long)]
+        no_plots: bool,
+    },
+}
+
+#[derive(Subcommand)]
+enum ScenarioAction {
+    /// List the built-in scenarios.
+    List,
+    /// Print a scenario with every default filled in, and the values derived from it.
+    Show {
+        /// A built-in scenario name or a path to a scenario TOML file.
+        scenario: String,
+    },
+}
+
+/// An error and the exit code it deserves: 2 for bad input, 1 for everything else.
+struct Failure {
+    code: u8,
+    error: anyhow::Error,
+}
+
+fn input_error(e: impl Into<anyhow::Error>) -> Failure {
+    Failure {
+        code: 2,
+        error: e.into(),
+    }
+}
+
+impl<E: Into<anyhow::Error>> From<E> for Failure {
+    fn from(e: E) -> Self {
+        Failure {
+            code: 1,
+            error: e.into(),
+        }
+    }
+}
+
+fn main() -> ExitCode {
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn")),
+        )
+        .with_writer(std::io::stderr)
+        .init();
+    let cli = Cli::parse();
+    match run(cli) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(f) => {
+            eprintln!("error: {:#}", f.error);
+            ExitCode::from(f.code)
+        }
+    }
+}
+
+fn run(cli: Cli) -> Result<(), Failure> {
+    match cli.command {
+        Command::Scenario {
+            action: ScenarioAction::List,
+        } => {
+            let mut out = std::io::stdout().lock();
+            for (name, _) in BUILTIN {
+                let s = Scenario::builtin(name).expect("listed built-in");
+                writeln!(out, "{name:<28} {}", s.description)?;
+            }
+            Ok(())
+        }
+        Command::Scenario {
+            action: ScenarioAction::Show { scenario },
+        } => {
+            let s = Scenario::resolve(&scenario).map_err(input_error)?;
+            let mut out = std::io::stdout().lock();
+            writeln!(out, "{}", toml::to_string_pretty(&s)?)?;
+            writeln!(out, "# derived")?;
+            writeln!(out, "{}", toml::to_string_pretty(&s.derived())?)?;
+            Ok(())
+        }
+        Command::Truth {
+            scenario,
+            out,
+            overwrite,
+            no_plots,
+        } => {
+            let s = Scenario::resolve(&scenario).map_err(input_error)?;
+            let staged = StagedDir::create(&out, overwrite).map_err(input_error)?;
+            let truth = generate_with_progress(&s)?;
+            write_truth_folder(&s, &truth, &staged, !no_plots)?;
+            let dest = staged.commit()?;
+            let (lo, hi) = range_extent(&truth);
+            eprintln!(
+                "wrote {} ({} frames, {} IMU samples, range {lo:.2}–{hi:.2} m)",
+                dest.display(),
+                truth.frames.len(),
+                truth.samples.len()
+            );
+            Ok(())
+        }
+    }
+}
+
+fn generate_with_progress(s: &Scenario) -> anyhow::Result<TruthSeries> {
+    let bar = ProgressBar::new(s.imu_sample_count() as u64);
+    bar.set_style(
+        ProgressStyle::with_template("{msg} [{bar:40}] {pos}/{len} IMU samples ({eta})")
+            .expect("static template")
+            .progress_chars("=> "),
+    );
+    bar.set_message(format!("propagating {}", s.name));
+    let truth = generate_truth(s, |done| bar.set_position(done as u64))?;
+    bar.finish_and_clear();
+    Ok(truth)
+}
+
+fn range_extent(truth: &TruthSeries) -> (f64, f64) {
+    truth
+        .frames
+        .iter()
+        .fold((f64::INFINITY, 0.0), |(lo, hi), f| {
+            (lo.min(f.range_m), hi.max(f.range_m))
+        })
+}
+
+fn create(path: &Path) -> anyhow::Result<BufWriter<std::fs::File>> {
+    Ok(BufWriter::new(
+        std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?,
+    ))
+}
+
+fn write_truth_folder(
+    s: &Scenario,
+    truth: &TruthSeries,
+    dir: &StagedDir,
+    plots: bool,
+) -> anyhow::Result<()> {
+    let mut f = create(&dir.join("truth.tum"))?;
+    tum::write_tum(
+        &mut f,
+        truth.frames.iter().map(|t| (t.t, t.target_from_cam)),
+    )?;
+    f.flush()?;
+    let mut f = create(&dir.join("truth.csv"))?;
+    csv::write_truth_csv(&mut f, &truth.frames)?;
+    f.flush()?;
+    let true_imu = truth.imu();
+    let measured =
+        ImuSimulator::new(s.imu.clone(), s.timing.imu_rate_hz, s.seeds.imu).measure_all(&true_imu);
+    let mut f = create(&dir.join("imu.csv"))?;
+    csv::write_imu_csv(&mut f, &measured, &true_imu)?;
+    f.flush()?;
+    std::fs::write(dir.join("scenario.toml"), toml::to_string_pretty(s)?)?;
+    let (lo, hi) = range_extent(truth);
+    let lit: f64 =
+        truth.frames.iter().map(|f| f.lit_fraction).sum::<f64>() / truth.frames.len() as f64;
+    let summary = serde_json::json!({
+        "scenario": s.name,
+        "frames": truth.frames.len(),
+        "imu_samples": truth.samples.len(),
+        "range_min_m": lo,
+        "range_max_m": hi,
+        "mean_lit_fraction": lit,
+        "derived": s.derived(),
+        "vistir_version": env!("CARGO_PKG_VERSION"),
+    });
+    std::fs::write(
+        dir.join("summary.json"),
+        serde_json::to_string_pretty(&summary)?,
+    )?;
+    if plots {
+        write_plots(s, truth, dir)?;
+    }
+    Ok(())
+}
+
+fn write_plots(s: &Scenario, truth: &TruthSeries, dir: &StagedDir) -> anyhow::Result<()> {
+    const BLUE: RGBColor = RGBColor(31, 119, 180);
+    const RED: RGBColor = RGBColor(214, 39, 40);
+    // Plot every 10th IMU sample (1 s): smooth lines, small files.
+    let hill: Vec<[f64; 3]> = truth
+        .samples
+        .iter()
+        .step_by(10)
+        .map(|x| {
+            let p = x.hill_position.raw();
+            [p.y, p.z, p.x]
+        })
+        .collect();
+    plot_trajectory_3d(
+        &dir.join("trajectory_hill"),
+        &format!("{}: inspector in the Hill frame", s.name),
+        ["y along-track", "z orbit normal", "x radial"],
+        &[Line3 {
+            label: "inspector",
+            points: &hill,
+            color: BLUE,
+        }],
+    )?;
+    let body: Vec<[f64; 3]> = truth
+        .samples
+        .iter()
+        .step_by(10)
+        .map(|x| {
+            let p = x.target_from_cam.translation().raw();
+            [p.x, p.z, p.y]
+        })
+        .collect();
+    plot_trajectory_3d(
+        &dir.join("trajectory_target"),
+        &format!("{}: camera in the target body frame", s.name),
+        ["x", "z", "y"],
+        &[Line3 {
+            label: "camera",
+            points: &body,
+            color: RED,
+        }],
+    )?;
+    let range: Vec<(f64, f64)> = truth
+        .frames
+        .iter()
+        .map(|f| (f.t / 3600.0, f.range_m))
+        .collect();
+    let lit: Vec<(f64, f64)> = truth
+        .frames
+        .iter()
+        .map(|f| (f.t / 3600.0, f.lit_fraction * hi_of(&range)))
+        .collect();
+    plot_series(
+        &dir.join("range"),
+        &format!("{}: range and sunlight", s.name),
+        "time (h)",
+        "range (m)",
+        &[
+            Series {
+                label: "range",
+                points: &range,
+                color: BLUE,
+            },
+            Series {
+                label: "lit fraction (scaled to max range)",
+                points: &lit,
+                color: RGBColor(255, 160, 0),
+            },
+        ],
+    )?;
+    Ok(())
+}
+
+fn hi_of(series: &[(f64, f64)]) -> f64 {
+    series.iter().map(|p| p.1).fold(0.0, f64::max)
+}

@@ -1,0 +1,3 @@
+//! Reports: plots now; tables, HTML and evidence manifests as the pipeline grows.
+
+pub mod plots;
