@@ -257,7 +257,7 @@ pub fn dead_reckon(start: NavState, samples: &[ImuSample]) -> Vec<NavState> {
         let a0 = rot * s0.accel.0;
         let a1 = rot1 * s1.accel.0;
         pos = pos + vel * dt + (a0 * 2.0 + a1) * (dt * dt / 6.0);
-        vel = vel + (a0 + a1) * (0.5 * dt);
+        vel += (a0 + a1) * (0.5 * dt);
         rot = rot1;
         out.push(NavState {
             target_from_cam: Pose::new(rot, Point3::from_raw(pos.raw())),

@@ -11,33 +11,47 @@ fn one_orbit(name: &str) -> TruthSeries {
     generate_truth(&s, |_| {}).unwrap()
 }
 
-/// The IMU's accel and gyro against central differences of the truth's own poses.
-/// Measured: accel 3e-11 m/s², gyro 4e-12 rad/s (finite-difference error at h = 0.1 s).
+/// The IMU's accel and gyro against central differences of the truth's own poses. The
+/// accelerometer check differences positions 2 s apart: the positions are differences of two
+/// 7e6 m ECI vectors (round-off ~1e-9 m), which a 0.1 s second difference would amplify to
+/// 1e-7 m/s². Measured: accel ≤ 1.6e-9 m/s² (of ~2e-5), gyro ≤ 4.4e-7 of |ω| (the O(h²)
+/// error of the 0.1 s difference).
 #[test]
 fn imu_truth_is_the_derivative_of_the_pose() {
-    const ACCEL_FD_TOL: f64 = 1e-9; // m/s²; accelerations are ~2e-5 m/s²
-    const GYRO_FD_TOL: f64 = 1e-9; // rad/s; rates are ~1e-3 rad/s
+    const ACCEL_FD_TOL: f64 = 4e-9; // m/s²: round-off of positions (~1e-9 m) over (2 s)²
+    const GYRO_FD_REL_TOL: f64 = 2e-6; // of |ω|: the O(h²) term of a 0.1 s central difference
+    const H: usize = 20; // samples (2 s)
+    let (mut worst_a, mut worst_g) = (0.0, 0.0);
     for name in ["15m-range", "15m-range-rotating-target", "flyby"] {
         let truth = one_orbit(name);
         let s = &truth.samples;
         let dt = s[1].t - s[0].t;
-        for k in (1..s.len() - 1).step_by(1111) {
+        for k in (H..s.len() - H).step_by(1111) {
             let p = |i: usize| s[i].target_from_cam.translation().raw();
-            let acc_target = (p(k + 1) - p(k) * 2.0 + p(k - 1)) / (dt * dt);
+            let h = H as f64 * dt;
+            let acc_target = (p(k + H) - p(k) * 2.0 + p(k - H)) / (h * h);
             let acc_cam = s[k].target_from_cam.rotation().matrix().transpose() * acc_target;
             let e = (acc_cam - s[k].imu.accel.0.raw()).norm();
+            worst_a = f64::max(worst_a, e);
             assert!(e < ACCEL_FD_TOL, "{name} sample {k}: accel error {e:e}");
             let r = |i: usize| s[i].target_from_cam.rotation();
             let w_fd = (r(k).inverse() * r(k + 1)).log() / dt;
             let w_fd_back = (r(k - 1).inverse() * r(k)).log() / dt;
             let w = s[k].imu.gyro.0.raw();
-            let e = ((w_fd + w_fd_back) * 0.5 - w).norm();
-            assert!(e < GYRO_FD_TOL, "{name} sample {k}: gyro error {e:e}");
+            let e = ((w_fd + w_fd_back) * 0.5 - w).norm() / w.norm();
+            worst_g = f64::max(worst_g, e);
+            assert!(
+                e < GYRO_FD_REL_TOL,
+                "{name} sample {k}: gyro relative error {e:e}"
+            );
         }
     }
+    eprintln!(
+        "IMU truth vs finite differences: accel {worst_a:.2e} m/s², gyro {worst_g:.2e} of |ω|"
+    );
 }
 
-/// Measured: 2e-6 m (fixed), 3e-6 m (rotating) after one orbit; the bound is 1e-3 m.
+/// Measured: 5.2e-7 m (fixed), 4.3e-7 m (rotating) after one orbit; the bound is 1e-3 m.
 #[test]
 fn noise_free_dead_reckoning_reproduces_the_truth() {
     const DEAD_RECKONING_TOL_M: f64 = 1e-3;

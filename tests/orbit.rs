@@ -6,13 +6,14 @@ use vistir::orbit::{
     lit_fraction, orbital_period,
     sun::{sun_direction, sun_position},
 };
-use vistir::scenario::{ForceModelName, Scenario, generate_truth};
+use vistir::scenario::{ForceModelName, InitialState, Scenario, generate_truth};
 
 /// Largest Hill-frame distance between the numerically propagated inspector and the HCW closed
 /// form over three full orbits of the 15 m scenario.
-fn hcw_vs_numerical(force: ForceModelName) -> f64 {
+fn hcw_vs_numerical(force: ForceModelName, start: InitialState) -> f64 {
     let mut s = Scenario::builtin("15m-range").unwrap();
     s.target_orbit.force_model = force;
+    s.relative_orbit.initial_state = start;
     s.duration_s = (3.0 * orbital_period(s.semi_major_axis_m()) / 10.0).floor() * 10.0;
     let n = s.mean_motion();
     let hcw = s.relative_orbit.hcw();
@@ -24,21 +25,28 @@ fn hcw_vs_numerical(force: ForceModelName) -> f64 {
         .fold(0.0, f64::max)
 }
 
-/// Measured (15 m scenario, three orbits): 0.27 m with J2 — J2's differential pull makes the
-/// HCW initial condition drift along-track; 1.7e-4 m point-mass only (the HCW linearisation).
+/// Measured (15 m scenario, three orbits, worst Hill-frame distance):
+/// * 1.015 m — J2, raw HCW start: J2's differential pull drifts it 0.34 m along-track per orbit;
+/// * 0.295 m — J2, fitted start: what remains is J2 shifting the in-plane and cross-track
+///   frequencies apart, which no initial state removes;
+/// * 4.7e-4 m — point-mass gravity, raw HCW start: HCW's linearisation error (~ρ²/a).
 #[test]
 fn numerical_relative_motion_stays_close_to_hcw() {
-    const J2_VS_HCW_MAX_M: f64 = 0.5; // decimetres expected (the issue): bounded at 0.5 m
-    const KEPLER_VS_HCW_MAX_M: f64 = 1e-3; // second-order terms ~ρ²/a per orbit
-    let j2 = hcw_vs_numerical(ForceModelName::TwoBodyJ2);
-    let kepler = hcw_vs_numerical(ForceModelName::TwoBody);
+    const RAW_J2_MAX_M: f64 = 1.1;
+    const FITTED_J2_MAX_M: f64 = 0.35;
+    const KEPLER_MAX_M: f64 = 6e-4;
+    let raw = hcw_vs_numerical(ForceModelName::TwoBodyJ2, InitialState::Hcw);
+    let fitted = hcw_vs_numerical(ForceModelName::TwoBodyJ2, InitialState::Fitted);
+    let kepler = hcw_vs_numerical(ForceModelName::TwoBody, InitialState::Hcw);
     eprintln!(
-        "15 m scenario, 3 orbits: |numerical − HCW| max = {j2:.4} m (J2), {kepler:.3e} m (two-body)"
+        "15 m scenario, 3 orbits: |numerical − HCW| max = {raw:.4} m (J2, HCW start), {fitted:.4} m (J2, fitted start), {kepler:.3e} m (two-body)"
     );
-    assert!(j2 < J2_VS_HCW_MAX_M, "J2: {j2} m");
-    assert!(kepler < KEPLER_VS_HCW_MAX_M, "two-body: {kepler} m");
+    assert!(raw < RAW_J2_MAX_M, "J2, HCW start: {raw} m");
+    assert!(fitted < FITTED_J2_MAX_M, "J2, fitted start: {fitted} m");
+    assert!(kepler < KEPLER_MAX_M, "two-body: {kepler} m");
+    assert!(fitted < 0.5 * raw, "the fit must improve on the raw start");
     assert!(
-        j2 > 10.0 * kepler,
+        kepler < 0.01 * fitted,
         "J2 must dominate the difference (else J2 is not in effect)"
     );
 }
@@ -59,11 +67,12 @@ fn measured_eclipse_fraction(model: ShadowModel, beta_deg: f64) -> f64 {
         / states.len() as f64
 }
 
-/// Measured: |Δ| ≤ 2e-5 (cylindrical) and ≤ 6e-4 (conical: its umbra is narrower and its
-/// penumbra counts half) of the period; the issue's bound is 0.5 %.
+/// Measured: |Δ| ≤ 1e-5 of the period (cylindrical; the 0.1 s sampling quantises to 1.8e-5)
+/// and ≤ 5e-5 (conical: a narrower umbra plus a penumbra counted by its lit fraction). The
+/// issue asks for 0.5 %; the bound is set at 2e-4, four times the worst measured.
 #[test]
 fn eclipse_fraction_matches_the_closed_form() {
-    const ECLIPSE_FRACTION_TOL: f64 = 0.005;
+    const ECLIPSE_FRACTION_TOL: f64 = 2e-4;
     for beta in [0.0, 30.0, 60.0, 69.0, 75.0] {
         let f = analytic_eclipse_fraction(6_778_000.0 - R_EARTH, f64::to_radians(beta));
         for model in [ShadowModel::Cylindrical, ShadowModel::Conical] {

@@ -108,6 +108,7 @@ alpha_deg = 3.0
 beta_deg = 4.0
 y_off_m = 5.0
 x_drift_m = 6.0
+initial_state = "hcw"
 [target_attitude]
 mode = "spin"
 spin_rate_rad_s = -1e-3
@@ -216,6 +217,14 @@ sensor = 13
             r.x_drift_m
         ],
         [1.0, 2.0, 3.0, 4.0, 5.0, 6.0]
+    );
+    assert_eq!(
+        s.relative_orbit.initial_state,
+        vistir::scenario::InitialState::Hcw
+    );
+    assert_ne!(
+        s.relative_orbit.initial_state,
+        vistir::scenario::InitialState::default()
     );
     assert_eq!(s.target_orbit.raan_deg, 10.0);
     assert_eq!(s.target_orbit.arg_latitude_deg, 20.0);

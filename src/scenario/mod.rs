@@ -12,7 +12,7 @@ mod error;
 pub mod truth;
 
 pub use error::ScenarioError;
-pub use truth::{StateSample, Truth, TruthSeries, generate_truth};
+pub use truth::{StateSample, Truth, TruthError, TruthSeries, generate_truth};
 
 use std::path::Path;
 
@@ -133,6 +133,24 @@ pub struct RelativeOrbit {
     /// Radial offset of the ellipse centre, m; makes the centre drift along-track (flyby).
     #[serde(default)]
     pub x_drift_m: f64,
+    /// How the inspector's initial absolute state is made from the HCW state at t = 0.
+    #[serde(default)]
+    pub initial_state: InitialState,
+}
+
+/// From HCW constants to the inspector's initial absolute state.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum InitialState {
+    /// The HCW position and velocity, mapped to ECI as they are. Under J2 the inspector then
+    /// drifts along-track by ≈ 0.34 m per orbit at 15 m (J2's differential pull).
+    Hcw,
+    /// The HCW position with the velocity adjusted so that the numerically propagated motion
+    /// follows the HCW trajectory over the whole run as closely as it can (least squares) —
+    /// the paper's "orbital parameters of the inspector adjusted to achieve the desired
+    /// relative trajectory". See [`truth::fitted_initial_velocity`].
+    #[default]
+    Fitted,
 }
 
 impl RelativeOrbit {
@@ -469,6 +487,12 @@ impl Scenario {
         positive("timing.imu_rate_hz", t.imu_rate_hz)?;
         positive("timing.max_propagation_step_s", t.max_propagation_step_s)?;
         let ratio = t.imu_rate_hz / t.image_rate_hz;
+        if ratio > 1e6 {
+            return bad(
+                "timing.image_rate_hz",
+                format!("at most 10⁶ IMU samples per image, got {ratio:e}"),
+            );
+        }
         if ratio < 1.0 - 1e-9 || (ratio - ratio.round()).abs() > 1e-9 {
             return bad(
                 "timing.imu_rate_hz",

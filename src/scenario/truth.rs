@@ -22,12 +22,12 @@
 
 use nalgebra::{Matrix3, Rotation3, Vector3 as V3};
 
-use super::{AttitudeMode, Scenario};
+use super::{AttitudeMode, InitialState, Scenario};
 use crate::frames::{Cam, Hill, Point3, Pose, Rot3, Target, Vector3};
 use crate::imu::{Accel, Gyro, ImuSample};
 use crate::orbit::{
-    EciState, ForceModel, OrbitPropagator, hill_from_eci, inspector_state_from_hill, lit_fraction,
-    relative_state_hill, sun::sun_direction, sun::sun_position,
+    EciState, ForceModel, HcwOrbit, OrbitPropagator, hill_from_eci, inspector_state_from_hill,
+    lit_fraction, relative_state_hill, sun::sun_direction, sun::sun_position,
 };
 
 /// Closest the boresight may come to the target's body z axis before the "vertical axis up"
@@ -137,6 +137,88 @@ fn pointing(p: &V3<f64>, v: &V3<f64>) -> (Matrix3<f64>, V3<f64>) {
     (c, V3::new(z.dot(&y_dot), x.dot(&z_dot), y.dot(&x_dot)))
 }
 
+/// Hill-frame positions every `every_s` seconds over `duration_s` of the inspector started at
+/// (`rho`, `rho_dot`) relative to `target`, propagated with RK4 at `step_s`.
+fn hill_track(
+    target: &EciState,
+    force: ForceModel,
+    rho: &V3<f64>,
+    rho_dot: &V3<f64>,
+    duration_s: f64,
+    every_s: f64,
+) -> Vec<V3<f64>> {
+    const STEP_S: f64 = 1.0;
+    let prop = OrbitPropagator::new(force, STEP_S);
+    let per_sample = (every_s / STEP_S).round() as usize;
+    let mut tgt = *target;
+    let mut insp = inspector_state_from_hill(&tgt, &force.acceleration(&tgt.r), rho, rho_dot);
+    let count = (duration_s / every_s).floor() as usize;
+    let mut out = Vec::with_capacity(count + 1);
+    for _ in 0..=count {
+        out.push(relative_state_hill(&tgt, &force.acceleration(&tgt.r), &insp).0);
+        tgt = prop.propagate(&tgt, per_sample);
+        insp = prop.propagate(&insp, per_sample);
+    }
+    out
+}
+
+/// The initial relative velocity (Hill frame, m/s) whose numerically propagated motion best
+/// follows the HCW trajectory `hcw` over `duration_s`, in least squares on the positions
+/// sampled every 60 s. Gauss–Newton on the three velocity components, starting from HCW's own
+/// velocity, with forward-difference Jacobians (δ = 1 µm/s, where the map is linear to ~1e-9);
+/// the initial position stays the HCW one. Four iterations take the correction to its fixed
+/// point (the change of the last is below 1e-12 m/s).
+pub fn fitted_initial_velocity(
+    target: &EciState,
+    force: ForceModel,
+    n: f64,
+    hcw: &HcwOrbit,
+    duration_s: f64,
+) -> V3<f64> {
+    const EVERY_S: f64 = 60.0;
+    const DELTA_M_S: f64 = 1e-6;
+    let (rho, mut v) = hcw.state(n, 0.0);
+    let want: Vec<V3<f64>> = (0..=(duration_s / EVERY_S).floor() as usize)
+        .map(|k| hcw.state(n, k as f64 * EVERY_S).0)
+        .collect();
+    let residual = |v: &V3<f64>| -> Vec<V3<f64>> {
+        hill_track(target, force, &rho, v, duration_s, EVERY_S)
+            .iter()
+            .zip(&want)
+            .map(|(g, w)| g - w)
+            .collect()
+    };
+    for _ in 0..4 {
+        let r0 = residual(&v);
+        let columns: Vec<Vec<V3<f64>>> = (0..3)
+            .map(|i| {
+                let mut dv = v;
+                dv[i] += DELTA_M_S;
+                residual(&dv)
+                    .iter()
+                    .zip(&r0)
+                    .map(|(a, b)| (a - b) / DELTA_M_S)
+                    .collect()
+            })
+            .collect();
+        let mut normal = Matrix3::<f64>::zeros();
+        let mut rhs = V3::<f64>::zeros();
+        for k in 0..r0.len() {
+            let jac = Matrix3::from_columns(&[columns[0][k], columns[1][k], columns[2][k]]);
+            normal += jac.transpose() * jac;
+            rhs -= jac.transpose() * r0[k];
+        }
+        let Some(step) = normal.lu().solve(&rhs) else {
+            break;
+        };
+        v += step;
+        if step.norm() < 1e-12 {
+            break;
+        }
+    }
+    v
+}
+
 /// Propagates the scenario and returns its truth. `progress` is called with the number of IMU
 /// samples done so far (every few thousand samples and at the end).
 pub fn generate_truth(
@@ -153,7 +235,11 @@ pub fn generate_truth(
     let n = scenario.mean_motion();
 
     let mut target = EciState::circular(a, inc, raan, orbit.arg_latitude_deg.to_radians());
-    let (rho0, rho_dot0) = scenario.relative_orbit.hcw().state(n, 0.0);
+    let hcw = scenario.relative_orbit.hcw();
+    let (rho0, mut rho_dot0) = hcw.state(n, 0.0);
+    if scenario.relative_orbit.initial_state == InitialState::Fitted {
+        rho_dot0 = fitted_initial_velocity(&target, force, n, &hcw, scenario.duration_s);
+    }
     let mut inspector =
         inspector_state_from_hill(&target, &force.acceleration(&target.r), &rho0, &rho_dot0);
 
