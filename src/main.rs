@@ -11,7 +11,7 @@ use plotters::style::RGBColor;
 
 use vistir::imu::ImuSimulator;
 use vistir::io::{StagedDir, csv, tum};
-use vistir::report::plots::{Line3, Series, plot_series, plot_trajectory_3d};
+use vistir::report::plots::{Line3, SecondaryAxis, Series, plot_series, plot_trajectory_3d};
 use vistir::scenario::{BUILTIN, DEFAULT_SCENARIO, Scenario, TruthSeries, generate_truth};
 
 /// vistir: VIS/TIR fusion navigation testbench for an inspector around a target satellite.
@@ -133,7 +133,11 @@ fn run(cli: Cli) -> Result<(), Failure> {
         } => {
             let s = Scenario::resolve(&scenario).map_err(input_error)?;
             let staged = StagedDir::create(&out, overwrite).map_err(input_error)?;
-            let truth = generate_with_progress(&s)?;
+            // The scenario's own geometry can be impossible (the inspector on the target's z
+            // axis, or at its centre): that is bad input too, so name where it came from.
+            let truth = generate_with_progress(&s)
+                .with_context(|| scenario.clone())
+                .map_err(input_error)?;
             write_truth_folder(&s, &truth, &staged, !no_plots)?;
             let dest = staged.commit()?;
             let (lo, hi) = range_extent(&truth);
@@ -224,11 +228,13 @@ fn write_truth_folder(
 fn write_plots(s: &Scenario, truth: &TruthSeries, dir: &StagedDir) -> anyhow::Result<()> {
     const BLUE: RGBColor = RGBColor(31, 119, 180);
     const RED: RGBColor = RGBColor(214, 39, 40);
-    // Plot every 10th IMU sample (1 s): smooth lines, small files.
+    const ORANGE: RGBColor = RGBColor(255, 160, 0);
+    // Plotted as (y, z, x): a cyclic permutation, so the picture stays right-handed with z up.
+    // One point per image frame (10 s): smooth lines (plotters strokes each segment on its
+    // own, so 1 s segments render ragged) and small SVGs.
     let hill: Vec<[f64; 3]> = truth
-        .samples
+        .frames
         .iter()
-        .step_by(10)
         .map(|x| {
             let p = x.hill_position.raw();
             [p.y, p.z, p.x]
@@ -245,18 +251,17 @@ fn write_plots(s: &Scenario, truth: &TruthSeries, dir: &StagedDir) -> anyhow::Re
         }],
     )?;
     let body: Vec<[f64; 3]> = truth
-        .samples
+        .frames
         .iter()
-        .step_by(10)
         .map(|x| {
             let p = x.target_from_cam.translation().raw();
-            [p.x, p.z, p.y]
+            [p.y, p.z, p.x]
         })
         .collect();
     plot_trajectory_3d(
         &dir.join("trajectory_target"),
         &format!("{}: camera in the target body frame", s.name),
-        ["x", "z", "y"],
+        ["y", "z", "x"],
         &[Line3 {
             label: "camera",
             points: &body,
@@ -271,29 +276,27 @@ fn write_plots(s: &Scenario, truth: &TruthSeries, dir: &StagedDir) -> anyhow::Re
     let lit: Vec<(f64, f64)> = truth
         .frames
         .iter()
-        .map(|f| (f.t / 3600.0, f.lit_fraction * hi_of(&range)))
+        .map(|f| (f.t / 3600.0, f.lit_fraction))
         .collect();
     plot_series(
         &dir.join("range"),
         &format!("{}: range and sunlight", s.name),
         "time (h)",
         "range (m)",
-        &[
-            Series {
-                label: "range",
-                points: &range,
-                color: BLUE,
-            },
-            Series {
-                label: "lit fraction (scaled to max range)",
+        &[Series {
+            label: "range",
+            points: &range,
+            color: BLUE,
+        }],
+        Some(&SecondaryAxis {
+            label: "lit fraction of the Sun's disc",
+            range: -0.05..1.05,
+            series: &[Series {
+                label: "lit fraction (right axis)",
                 points: &lit,
-                color: RGBColor(255, 160, 0),
-            },
-        ],
+                color: ORANGE,
+            }],
+        }),
     )?;
     Ok(())
-}
-
-fn hi_of(series: &[(f64, f64)]) -> f64 {
-    series.iter().map(|p| p.1).fold(0.0, f64::max)
 }

@@ -103,6 +103,15 @@ fn bad_rate_ratio_is_named() {
 }
 
 #[test]
+fn singular_pointing_is_named() {
+    // Starting on the target's z axis leaves "target z up in the image" undefined.
+    let text = short_scenario()
+        .replace("a0_m = 7.5", "a0_m = 0.0")
+        .replace("b0_m = 12.990381056766580", "b0_m = 15.0");
+    assert_bad_input(&text, &["boresight", "IMU sample 0"]);
+}
+
+#[test]
 fn missing_file_is_named() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("out");

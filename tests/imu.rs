@@ -7,7 +7,7 @@ use vistir::scenario::{Scenario, TruthSeries, generate_truth};
 
 fn one_orbit(name: &str) -> TruthSeries {
     let mut s = Scenario::builtin(name).unwrap();
-    s.duration_s = 5560.0; // one 5,553.6 s orbit, rounded up to the image grid
+    s.duration_s = 5560.0; // one 5,553.5 s orbit, rounded up to the image grid
     generate_truth(&s, |_| {}).unwrap()
 }
 

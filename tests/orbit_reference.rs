@@ -2,9 +2,11 @@
 //! `solve_ivp` (DOP853, rtol 1e-13, atol 1e-9) from the same initial state
 //! (`reference/twobody_j2.py`).
 //!
-//! Measured after one orbit (5,553.6 s): see the printed differences; the bound is the issue's
-//! 1 mm. Both integrators are far below it — scipy's own error is ~7e-7 m, RK4 at 0.1 s ~1e-8 m
-//! of truncation plus round-off — so a failure means the force models disagree, not the solvers.
+//! Measured after one orbit (5,553.5 s): |Δr| = 9.4e-7 m, |Δv| = 1.2e-9 m/s (paper orbit, J2);
+//! 4.4e-6 m, 4.0e-9 m/s (eccentric polar, J2); 8.3e-7 m, 8.1e-10 m/s (two-body). The issue asks
+//! for ≤ 1 mm; the bounds below are set at about twice the worst measured. Most of what remains is
+//! scipy's own error (rtol 1e-13 on 7e6 m is 7e-7 m per step budget); RK4 at 0.1 s contributes
+//! ~1e-8 m of truncation. A failure therefore means the force models disagree, not the solvers.
 
 mod common;
 
@@ -12,8 +14,8 @@ use vistir::orbit::{
     EciState, ForceModel, J2_EARTH, MU_EARTH, OrbitPropagator, R_EARTH, orbital_period,
 };
 
-const POSITION_TOL_M: f64 = 1e-3;
-const VELOCITY_TOL_M_S: f64 = 1e-6;
+const POSITION_TOL_M: f64 = 1e-5;
+const VELOCITY_TOL_M_S: f64 = 1e-8;
 
 fn compare(name: &str, start: EciState, force: ForceModel) {
     let step = 0.1;

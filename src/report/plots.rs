@@ -137,11 +137,23 @@ pub struct Series<'a> {
     pub color: RGBColor,
 }
 
+/// A right-hand axis for [`plot_series`]: its label, range and series.
+pub struct SecondaryAxis<'a> {
+    pub label: &'a str,
+    pub range: std::ops::Range<f64>,
+    pub series: &'a [Series<'a>],
+}
+
 struct SeriesChart<'a> {
     title: &'a str,
     x_label: &'a str,
     y_label: &'a str,
     series: &'a [Series<'a>],
+    secondary: Option<&'a SecondaryAxis<'a>>,
+}
+
+fn legend_line(color: RGBColor) -> impl Fn((i32, i32)) -> PathElement<(i32, i32)> {
+    move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2))
 }
 
 impl Figure for SeriesChart<'_> {
@@ -155,13 +167,19 @@ impl Figure for SeriesChart<'_> {
             (x0, x1, y0, y1) = (x0.min(x), x1.max(x), y0.min(y), y1.max(y));
         }
         let pad = ((y1 - y0) * 0.05).max(1e-6);
+        let x_range = x0..x1.max(x0 + 1e-9);
         root.fill(&WHITE)?;
         let mut chart = ChartBuilder::on(&root)
             .caption(self.title, ("sans-serif", 20))
             .margin(16)
             .x_label_area_size(44)
             .y_label_area_size(64)
-            .build_cartesian_2d(x0..x1.max(x0 + 1e-9), (y0 - pad)..(y1 + pad))?;
+            .right_y_label_area_size(if self.secondary.is_some() { 64 } else { 0 })
+            .build_cartesian_2d(x_range.clone(), (y0 - pad)..(y1 + pad))?
+            .set_secondary_coord(
+                x_range,
+                self.secondary.map_or(0.0..1.0, |a| a.range.clone()),
+            );
         chart
             .configure_mesh()
             .x_desc(self.x_label)
@@ -169,16 +187,29 @@ impl Figure for SeriesChart<'_> {
             .label_style(("sans-serif", 13))
             .draw()?;
         for s in self.series {
-            let color = s.color;
             chart
                 .draw_series(LineSeries::new(
                     s.points.iter().copied(),
-                    color.stroke_width(2),
+                    s.color.stroke_width(2),
                 ))?
                 .label(s.label)
-                .legend(move |(x, y)| {
-                    PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2))
-                });
+                .legend(legend_line(s.color));
+        }
+        if let Some(axis) = self.secondary {
+            chart
+                .configure_secondary_axes()
+                .y_desc(axis.label)
+                .label_style(("sans-serif", 13))
+                .draw()?;
+            for s in axis.series {
+                chart
+                    .draw_secondary_series(LineSeries::new(
+                        s.points.iter().copied(),
+                        s.color.stroke_width(2),
+                    ))?
+                    .label(s.label)
+                    .legend(legend_line(s.color));
+            }
         }
         chart
             .configure_series_labels()
@@ -191,13 +222,15 @@ impl Figure for SeriesChart<'_> {
     }
 }
 
-/// Draws 2-D series into `<stem>.png` and `<stem>.svg`.
+/// Draws 2-D series (and optionally a second y axis on the right) into `<stem>.png` and
+/// `<stem>.svg`.
 pub fn plot_series(
     stem: &Path,
     title: &str,
     x_label: &str,
     y_label: &str,
     series: &[Series],
+    secondary: Option<&SecondaryAxis>,
 ) -> Result<(), PlotError> {
     render_both(
         stem,
@@ -206,6 +239,7 @@ pub fn plot_series(
             x_label,
             y_label,
             series,
+            secondary,
         },
     )
 }

@@ -33,7 +33,7 @@ pub struct Scenario {
     #[serde(default)]
     pub description: String,
     /// Length of the run, s. The paper's runs are 1,661 images at 0.1 Hz: 16,600 s, just under
-    /// three periods (16,661 s) of its 6,778 km orbit.
+    /// three periods (16,660 s) of its 6,778 km orbit.
     pub duration_s: f64,
     pub target_orbit: TargetOrbit,
     #[serde(default)]

@@ -1,0 +1,19 @@
+//! Regression snapshot (insta) of `vistir scenario show` for each built-in scenario: every
+//! resolved value and every derived one (period, frame counts, intrinsics, eclipse fraction).
+//! A change here is a change of what the paper scenarios mean; review it, then accept with
+//! `cargo insta review` (or `INSTA_UPDATE=always`).
+
+use std::process::Command;
+
+#[test]
+fn scenario_show_is_stable() {
+    for (name, _) in vistir::scenario::BUILTIN {
+        let out = Command::new(env!("CARGO_BIN_EXE_vistir"))
+            .args(["scenario", "show", name])
+            .output()
+            .unwrap();
+        assert!(out.status.success());
+        let text = String::from_utf8(out.stdout).unwrap();
+        insta::assert_snapshot!(format!("show_{name}"), text);
+    }
+}
