@@ -3,13 +3,29 @@
 
 use vistir::frames::Vector3;
 use vistir::imu::{Accel, Gyro, ImuNoiseParams, ImuSample, ImuSimulator, NavState, dead_reckon};
-use vistir::scenario::{Scenario, TruthSeries, generate_truth};
+use vistir::scenario::{AttitudeMode, Scenario, TruthSeries, generate_truth};
 
 fn one_orbit(name: &str) -> TruthSeries {
-    let mut s = Scenario::builtin(name).unwrap();
+    let (base, lvlh) = match name.strip_suffix("+lvlh") {
+        Some(base) => (base, true),
+        None => (name, false),
+    };
+    let mut s = Scenario::builtin(base).unwrap();
+    if lvlh {
+        s.target_attitude.mode = AttitudeMode::Lvlh;
+    }
     s.duration_s = 5560.0; // one 5,553.5 s orbit, rounded up to the image grid
     generate_truth(&s, |_| {}).unwrap()
 }
+
+/// Every attitude mode: inertial, spinning, Hill-fixed (the last also at the flyby's ranges).
+const CASES: [&str; 5] = [
+    "15m-range",
+    "15m-range-rotating-target",
+    "flyby",
+    "15m-range+lvlh",
+    "flyby+lvlh",
+];
 
 /// The IMU's accel and gyro against central differences of the truth's own poses. The
 /// accelerometer check differences positions 2 s apart: the positions are differences of two
@@ -22,7 +38,7 @@ fn imu_truth_is_the_derivative_of_the_pose() {
     const GYRO_FD_REL_TOL: f64 = 2e-6; // of |ω|: the O(h²) term of a 0.1 s central difference
     const H: usize = 20; // samples (2 s)
     let (mut worst_a, mut worst_g) = (0.0, 0.0);
-    for name in ["15m-range", "15m-range-rotating-target", "flyby"] {
+    for name in CASES {
         let truth = one_orbit(name);
         let s = &truth.samples;
         let dt = s[1].t - s[0].t;
@@ -55,7 +71,7 @@ fn imu_truth_is_the_derivative_of_the_pose() {
 #[test]
 fn noise_free_dead_reckoning_reproduces_the_truth() {
     const DEAD_RECKONING_TOL_M: f64 = 1e-3;
-    for name in ["15m-range", "15m-range-rotating-target"] {
+    for name in CASES {
         let truth = one_orbit(name);
         let imu = truth.imu();
         let s0 = &truth.samples[0];

@@ -309,3 +309,46 @@ fn rotating_target_truth_is_in_the_spinning_body_frame() {
         );
     }
 }
+
+/// Held in the Hill frame, the body frame *is* the Hill frame: the camera's body-frame position
+/// equals its Hill-frame position, and the trajectory circles the target once per orbit.
+#[test]
+fn lvlh_target_sees_the_hill_trajectory() {
+    let mut s = Scenario::builtin("15m-range").unwrap();
+    s.target_attitude.mode = AttitudeMode::Lvlh;
+    let truth = generate_truth(&s, |_| {}).unwrap();
+    let mut turned = 0.0;
+    for pair in truth.frames.windows(2) {
+        let p = pair[1].target_from_cam.translation().raw();
+        assert!((p - pair[1].hill_position.raw()).norm() < 1e-9);
+        let q = pair[0].target_from_cam.translation().raw();
+        turned += (q.x * p.y - q.y * p.x).atan2(q.x * p.x + q.y * p.y);
+    }
+    let orbits = truth.frames.last().unwrap().t * s.mean_motion() / std::f64::consts::TAU;
+    let laps = turned / std::f64::consts::TAU;
+    eprintln!("lvlh: {laps:.3} laps about the body z axis in {orbits:.3} orbits");
+    assert!(
+        (laps.abs() - orbits).abs() < 0.01,
+        "{laps} laps in {orbits} orbits"
+    );
+    // Inertially fixed, the same orbit never goes round the target: its body-frame azimuth
+    // swings back and forth (the figure-eight of the module doc).
+    let fixed = generate_truth(&Scenario::builtin("15m-range").unwrap(), |_| {}).unwrap();
+    let azimuths: Vec<f64> = fixed
+        .frames
+        .iter()
+        .map(|f| {
+            f.target_from_cam
+                .translation()
+                .y()
+                .atan2(f.target_from_cam.translation().x())
+        })
+        .collect();
+    let spread = azimuths.iter().cloned().fold(f64::NEG_INFINITY, f64::max)
+        - azimuths.iter().cloned().fold(f64::INFINITY, f64::min);
+    eprintln!(
+        "inertial: body-frame azimuth spans {:.1}°",
+        spread.to_degrees()
+    );
+    assert!(spread < std::f64::consts::PI, "stays on one side");
+}

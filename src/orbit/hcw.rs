@@ -160,12 +160,13 @@ mod tests {
     }
 
     /// Closed form against RK4 on the ODE over three orbits of the paper's target.
-    /// Measured: 2.9e-11 m (h = 0.5 s); the bound is the issue's 1e-9 m.
+    /// Measured: 5.6e-12 m (constant range) and 6.6e-12 m (flyby-like drift) at h = 0.5 s; the
+    /// issue asks for 1e-9 m; the bound is 5e-11 m (RK4 truncation here is ~(nh)⁴·ρ·nt ≈ 1e-11 m).
     #[test]
     fn closed_form_matches_rk4_over_three_orbits() {
-        const HCW_RK4_TOL_M: f64 = 1e-9;
-        let n = mean_motion(6_778_137.0);
-        let t_end = 3.0 * orbital_period(6_778_137.0);
+        const HCW_RK4_TOL_M: f64 = 5e-11; // issue: 1e-9 m; measured 6.6e-12 m
+        let n = mean_motion(6_778_000.0);
+        let t_end = 3.0 * orbital_period(6_778_000.0);
         let h = 0.5;
         let steps = (t_end / h).round() as usize;
         for orbit in [
@@ -183,6 +184,7 @@ mod tests {
             let y = rk4_integrate(&|_t, s| hcw_rhs(n, s), 0.0, &y0, h, steps);
             let closed = hcw_stm(n, steps as f64 * h) * y0;
             let err = (y - closed).fixed_rows::<3>(0).norm();
+            eprintln!("HCW closed form vs RK4 (h = {h} s, 3 orbits): {err:.2e} m");
             assert!(err < HCW_RK4_TOL_M, "HCW closed form vs RK4: {err:e} m");
         }
     }

@@ -7,7 +7,7 @@
 
 use nalgebra::{Matrix3, Vector3};
 
-use super::twobody::EciState;
+use super::twobody::{EciState, ForceModel};
 
 /// Rotation taking ECI vectors into Hill axes of `target` (rows are x̂, ŷ, ẑ).
 pub fn hill_from_eci(target: &EciState) -> Matrix3<f64> {
@@ -24,6 +24,32 @@ pub fn hill_rate(target: &EciState, accel: &Vector3<f64>) -> Vector3<f64> {
     let hn = h.norm();
     let r = target.r.norm();
     Vector3::new(r * accel.dot(&h) / (hn * hn), 0.0, hn / (r * r))
+}
+
+/// Time derivative of [`hill_rate`]'s components, rad/s², for `target` under `force`.
+///
+/// With `h = r × v`, `ḣ = r × a`, `ω_z = |h|/r²` and `ω_x = r·(a·ĥ)/|h|`, differentiate each. The
+/// acceleration's rate `ȧ = ∇a·v` is a central difference of the force model along the velocity
+/// (±0.01 s of flight, 150 m: truncation ~(150 m / 7e6 m)² relative, far below round-off here).
+pub fn hill_rate_derivative(target: &EciState, force: ForceModel) -> Vector3<f64> {
+    const EPS_S: f64 = 0.01;
+    let (r, v) = (target.r, target.v);
+    let a = force.acceleration(&r);
+    let a_dot = (force.acceleration(&(r + v * EPS_S)) - force.acceleration(&(r - v * EPS_S)))
+        / (2.0 * EPS_S);
+    let h = r.cross(&v);
+    let hn = h.norm();
+    let h_hat = h / hn;
+    let h_dot = r.cross(&a);
+    let hn_dot = h_hat.dot(&h_dot);
+    let h_hat_dot = (h_dot - h_hat * hn_dot) / hn;
+    let rn = r.norm();
+    let rn_dot = r.dot(&v) / rn;
+    let a_h = a.dot(&h_hat);
+    let a_h_dot = a_dot.dot(&h_hat) + a.dot(&h_hat_dot);
+    let wx_dot = (rn_dot * a_h + rn * a_h_dot) / hn - rn * a_h * hn_dot / (hn * hn);
+    let wz_dot = hn_dot / (rn * rn) - 2.0 * hn * rn_dot / (rn * rn * rn);
+    Vector3::new(wx_dot, 0.0, wz_dot)
 }
 
 /// Inspector position and velocity relative to the target, in Hill axes, with the velocity as
@@ -58,7 +84,37 @@ pub fn inspector_state_from_hill(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::orbit::ForceModel;
+    use crate::orbit::OrbitPropagator;
+
+    /// The analytic rate of the Hill frame's angular velocity against a central difference of
+    /// `hill_rate` along the propagated orbit (h = 1 s). Measured: ≤ 8.5e-16 rad/s² of ~3e-9, the
+    /// difference's own O(h²) error.
+    #[test]
+    fn hill_rate_derivative_matches_finite_difference() {
+        let force = ForceModel::TwoBodyJ2;
+        let prop = OrbitPropagator::new(force, 1.0);
+        let mut s = EciState::circular(6_778_000.0, 51.6f64.to_radians(), 0.2, 0.0);
+        s.v *= 1.001;
+        for _ in 0..6 {
+            let before = prop.propagate(&s, 1);
+            let after = prop.propagate(&before, 2);
+            let rate = |x: &EciState| hill_rate(x, &force.acceleration(&x.r));
+            let middle = prop.propagate(&before, 1);
+            let fd = (rate(&after) - rate(&before)) / 2.0;
+            let analytic = hill_rate_derivative(&middle, force);
+            eprintln!(
+                "ω̇: analytic {:.3e}, |analytic − fd| {:.2e}",
+                analytic.norm(),
+                (fd - analytic).norm()
+            );
+            assert!((fd - analytic).norm() < 5e-15, "{fd} vs {analytic}");
+            assert!(
+                analytic.norm() > 1e-10,
+                "J2 and eccentricity make the rate vary"
+            );
+            s = prop.propagate(&s, 900);
+        }
+    }
 
     #[test]
     fn hill_round_trip_and_axes() {

@@ -167,14 +167,21 @@ impl RelativeOrbit {
 }
 
 /// How the target's body frame moves. At epoch the body frame coincides with the target's Hill
-/// frame (x radial, y along-track, z orbit normal); it then stays inertially fixed or spins
-/// about its z axis (the orbit normal at epoch) at a constant rate.
+/// frame (x radial, y along-track, z orbit normal); it then stays inertially fixed, spins about
+/// its z axis (the orbit normal at epoch) at a constant rate, or stays aligned with the Hill frame.
+///
+/// Note on the paper: with an *inertially fixed* target the constant-range HCW ellipse, seen in
+/// the body frame, is a figure-eight over one side of the target (the Hill frame turns once per
+/// orbit, opposite to the inspector's circulation), not a circumnavigation. The paper's text
+/// ("each orbit around Earth is coincident with each circumnavigation") matches a target held
+/// in the Hill frame, which `mode = "lvlh"` gives. The shipped scenarios follow the paper's
+/// stated attitude (inertial).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct TargetAttitude {
     pub mode: AttitudeMode,
-    /// Spin rate about the body z axis, rad/s, positive right-handed about +z; only for
-    /// `mode = "spin"`.
+    /// Spin rate about the body z axis relative to ECI, rad/s, positive right-handed about +z;
+    /// only for `mode = "spin"`.
     #[serde(default)]
     pub spin_rate_rad_s: f64,
 }
@@ -182,19 +189,15 @@ pub struct TargetAttitude {
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum AttitudeMode {
+    /// Fixed in ECI (equal to the Hill frame at epoch).
     Inertial,
+    /// Spinning about the body z axis at `spin_rate_rad_s`, relative to ECI.
     Spin,
+    /// Aligned with the target's Hill (local-vertical, local-horizontal) frame at all times.
+    Lvlh,
 }
 
-impl TargetAttitude {
-    /// Body angular velocity relative to ECI, in body axes, rad/s.
-    pub fn body_rate(&self) -> f64 {
-        match self.mode {
-            AttitudeMode::Inertial => 0.0,
-            AttitudeMode::Spin => self.spin_rate_rad_s,
-        }
-    }
-}
+impl TargetAttitude {}
 
 /// Sample rates.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -468,7 +471,7 @@ impl Scenario {
         }
         let spin = self.target_attitude.spin_rate_rad_s;
         match self.target_attitude.mode {
-            AttitudeMode::Inertial if spin != 0.0 => {
+            AttitudeMode::Inertial | AttitudeMode::Lvlh if spin != 0.0 => {
                 return bad(
                     "target_attitude.spin_rate_rad_s",
                     "is only read with mode = \"spin\"".into(),

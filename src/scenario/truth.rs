@@ -2,12 +2,13 @@
 //! in the target's body frame, the Sun, the Earth, the shadow, and the true relative IMU.
 //!
 //! **Kinematics in the body frame.** With `ρ = r_insp − r_tgt` (ECI), `R = R_target_eci(t)` and
-//! the target's body rate `ω` (body axes, constant here), the camera's position
+//! the target's body rate `ω` (body axes; constant unless the body follows the Hill frame), the
+//! camera's position
 //! `p = R·ρ` has
 //!
 //! ```text
 //! ṗ = R·ρ̇ − ω × p
-//! p̈ = R·ρ̈ − 2 ω × ṗ − ω × (ω × p)
+//! p̈ = R·ρ̈ − ω̇ × p − 2 ω × ṗ − ω × (ω × p)
 //! ```
 //!
 //! where `ρ̈` is the difference of the two satellites' modelled accelerations (exact for the
@@ -27,7 +28,8 @@ use crate::frames::{Cam, Hill, Point3, Pose, Rot3, Target, Vector3};
 use crate::imu::{Accel, Gyro, ImuSample};
 use crate::orbit::{
     EciState, ForceModel, HcwOrbit, OrbitPropagator, hill_from_eci, inspector_state_from_hill,
-    lit_fraction, relative_state_hill, sun::sun_direction, sun::sun_position,
+    lit_fraction, relative::hill_rate, relative::hill_rate_derivative, relative_state_hill,
+    sun::sun_direction, sun::sun_position,
 };
 
 /// Closest the boresight may come to the target's body z axis before the "vertical axis up"
@@ -106,16 +108,37 @@ pub enum TruthError {
 /// Everything about the target's body frame at one time.
 struct BodyFrame {
     target_from_eci: Matrix3<f64>,
-    /// Body rate relative to ECI, body axes.
+    /// Body rate relative to ECI, body axes, rad/s.
     omega: V3<f64>,
+    /// Its rate of change (of the body-axis components), rad/s².
+    omega_dot: V3<f64>,
 }
 
-fn body_frame(epoch_frame: &Matrix3<f64>, rate: f64, t: f64) -> BodyFrame {
-    // The body turns by +rate·t about its own z: R_eci_target(t) = R_eci_target(0)·Rz(rate·t).
-    let spin = Rotation3::from_axis_angle(&V3::z_axis(), rate * t);
-    BodyFrame {
-        target_from_eci: spin.matrix().transpose() * epoch_frame,
-        omega: V3::new(0.0, 0.0, rate),
+impl BodyFrame {
+    fn at(
+        mode: AttitudeMode,
+        epoch_frame: &Matrix3<f64>,
+        rate: f64,
+        t: f64,
+        target: &EciState,
+        force: ForceModel,
+    ) -> Self {
+        match mode {
+            AttitudeMode::Inertial | AttitudeMode::Spin => {
+                // The body turns by +rate·t about its own z: R_eci_target(t) = R_eci_target(0)·Rz(rate·t).
+                let spin = Rotation3::from_axis_angle(&V3::z_axis(), rate * t);
+                BodyFrame {
+                    target_from_eci: spin.matrix().transpose() * epoch_frame,
+                    omega: V3::new(0.0, 0.0, rate),
+                    omega_dot: V3::zeros(),
+                }
+            }
+            AttitudeMode::Lvlh => BodyFrame {
+                target_from_eci: hill_from_eci(target),
+                omega: hill_rate(target, &force.acceleration(&target.r)),
+                omega_dot: hill_rate_derivative(target, force),
+            },
+        }
     }
 }
 
@@ -251,9 +274,10 @@ pub fn generate_truth(
     );
     let sun_pos = sun_position(&sun_dir);
     let epoch_frame = hill_from_eci(&target);
-    let rate = match scenario.target_attitude.mode {
-        AttitudeMode::Inertial => 0.0,
+    let mode = scenario.target_attitude.mode;
+    let rate = match mode {
         AttitudeMode::Spin => scenario.target_attitude.spin_rate_rad_s,
+        AttitudeMode::Inertial | AttitudeMode::Lvlh => 0.0,
     };
 
     let timing = &scenario.timing;
@@ -273,13 +297,16 @@ pub fn generate_truth(
         }
         let acc_t = force.acceleration(&target.r);
         let acc_i = force.acceleration(&inspector.r);
-        let body = body_frame(&epoch_frame, rate, t);
+        let body = BodyFrame::at(mode, &epoch_frame, rate, t, &target, force);
         let r_te = body.target_from_eci;
         let w = body.omega;
         let rho = inspector.r - target.r;
         let p = r_te * rho;
         let v = r_te * (inspector.v - target.v) - w.cross(&p);
-        let acc = r_te * (acc_i - acc_t) - 2.0 * w.cross(&v) - w.cross(&w.cross(&p));
+        let acc = r_te * (acc_i - acc_t)
+            - body.omega_dot.cross(&p)
+            - 2.0 * w.cross(&v)
+            - w.cross(&w.cross(&p));
         let range = p.norm();
         if range < 1e-6 {
             return Err(TruthError::Collision {
