@@ -14,12 +14,23 @@ use vistir::io::{StagedDir, csv, tum};
 use vistir::report::plots::{Line3, SecondaryAxis, Series, plot_series, plot_trajectory_3d};
 use vistir::scenario::{BUILTIN, DEFAULT_SCENARIO, Scenario, TruthSeries, generate_truth};
 
-/// vistir: VIS/TIR fusion navigation testbench for an inspector around a target satellite.
-///
-/// Start with `vistir scenario list`, look at one with `vistir scenario show 15m-range`, then
-/// make its ground truth with `vistir truth --out out/15m-range`.
+/// vistir: a testbench for navigating an inspector spacecraft around a target satellite with
+/// visible and thermal-infrared cameras, after the paper's six scenarios.
 #[derive(Parser)]
-#[command(name = "vistir", version, about, long_about = None, propagate_version = true)]
+#[command(
+    name = "vistir",
+    version,
+    propagate_version = true,
+    after_help = "Examples:
+  vistir scenario list                      the paper's six scenarios
+  vistir scenario show 15m-range            every value, defaults filled in, and derived ones
+  vistir truth --out out/15m-range          ground truth of the default scenario
+  vistir truth -s flyby -o out/flyby        ... of a built-in scenario
+  vistir truth -s my.toml -o out/mine --overwrite
+
+Exit codes: 0 success; 2 bad input (the message names the file, field and line); 1 other failures.
+Set RUST_LOG=info for progress messages."
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -92,6 +103,7 @@ fn main() -> ExitCode {
                 .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn")),
         )
         .with_writer(std::io::stderr)
+        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
         .init();
     let cli = Cli::parse();
     match run(cli) {
@@ -132,13 +144,25 @@ fn run(cli: Cli) -> Result<(), Failure> {
             no_plots,
         } => {
             let s = Scenario::resolve(&scenario).map_err(input_error)?;
+            tracing::info!(
+                scenario = %s.name,
+                frames = s.frame_count(),
+                imu_samples = s.imu_sample_count(),
+                "scenario resolved"
+            );
             let staged = StagedDir::create(&out, overwrite).map_err(input_error)?;
+            let started = std::time::Instant::now();
             // The scenario's own geometry can be impossible (the inspector on the target's z
             // axis, or at its centre): that is bad input too, so name where it came from.
             let truth = generate_with_progress(&s)
                 .with_context(|| scenario.clone())
                 .map_err(input_error)?;
+            tracing::info!(
+                seconds = started.elapsed().as_secs_f64(),
+                "truth propagated"
+            );
             write_truth_folder(&s, &truth, &staged, !no_plots)?;
+            tracing::info!(staging = %staged.path().display(), "files written; moving into place");
             let dest = staged.commit()?;
             let (lo, hi) = range_extent(&truth);
             eprintln!(

@@ -299,7 +299,8 @@ pub enum VisLighting {
     FullyLit,
 }
 
-/// Seeds of every random stream of a run.
+/// Seeds of every random stream of a run. TOML integers are signed 64-bit, so a seed written in a
+/// file is at most 2⁶³ − 1 (a property test found that larger ones cannot be written back).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Seeds {
