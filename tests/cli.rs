@@ -83,7 +83,20 @@ fn wrong_type_is_named_with_its_line() {
         .position(|l| l.starts_with("image_rate_hz"))
         .unwrap()
         + 1;
-    assert_bad_input(&text, &["invalid type", &format!("bad.toml:{line}:")]);
+    assert_bad_input(
+        &text,
+        &[
+            "invalid type",
+            "field `timing.image_rate_hz`",
+            &format!("bad.toml:{line}:"),
+        ],
+    );
+}
+
+#[test]
+fn missing_field_is_named() {
+    let text = short_scenario().replace("duration_s = 600.0\n", "");
+    assert_bad_input(&text, &["missing field `duration_s`"]);
 }
 
 #[test]

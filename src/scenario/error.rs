@@ -11,11 +11,13 @@ pub enum ScenarioError {
         #[source]
         source: std::io::Error,
     },
-    #[error("{origin}{}: {message}", location(*line, *column))]
+    #[error("{origin}{}: {}{message}", location(*line, *column), field_prefix(field.as_deref()))]
     Parse {
         origin: String,
         line: Option<usize>,
         column: Option<usize>,
+        /// The dotted key at the error's position, when the error sits on a `key = value` line.
+        field: Option<String>,
         message: String,
     },
     #[error("{origin}: field `{field}`: {reason}")]
@@ -31,6 +33,10 @@ pub enum ScenarioError {
     },
 }
 
+fn field_prefix(field: Option<&str>) -> String {
+    field.map(|f| format!("field `{f}`: ")).unwrap_or_default()
+}
+
 fn location(line: Option<usize>, column: Option<usize>) -> String {
     match (line, column) {
         (Some(l), Some(c)) => format!(":{l}:{c}"),
@@ -40,10 +46,11 @@ fn location(line: Option<usize>, column: Option<usize>) -> String {
 }
 
 impl ScenarioError {
-    /// The field a validation error names, if any.
+    /// The field an error names, if any.
     pub fn field(&self) -> Option<&str> {
         match self {
             ScenarioError::Invalid { field, .. } => Some(field),
+            ScenarioError::Parse { field, .. } => field.as_deref(),
             _ => None,
         }
     }

@@ -362,6 +362,7 @@ impl Scenario {
                 origin: origin.to_string(),
                 line,
                 column,
+                field: line.and_then(|l| dotted_key_at(text, l)),
                 message: e.message().trim().to_string(),
             }
         })?;
@@ -580,6 +581,31 @@ impl Scenario {
             tir_intrinsics: self.cameras.tir.intrinsics(),
         }
     }
+}
+
+/// The dotted key (`table.key`) of a `key = value` on 1-based `line` of `text`, if that line is
+/// one; the table is the nearest `[header]` above it. For error messages only: it reads lines,
+/// not TOML, which is enough for the flat files scenarios are.
+fn dotted_key_at(text: &str, line: usize) -> Option<String> {
+    let lines: Vec<&str> = text.lines().collect();
+    let here = lines.get(line.checked_sub(1)?)?.trim();
+    if here.starts_with('[') || here.starts_with('#') {
+        return None;
+    }
+    let key = here.split_once('=')?.0.trim().trim_matches('"');
+    if key.is_empty() {
+        return None;
+    }
+    let table = lines[..line - 1]
+        .iter()
+        .rev()
+        .map(|l| l.trim())
+        .find(|l| l.starts_with('['))
+        .map(|h| h.trim_matches(|c| c == '[' || c == ']').trim().to_string());
+    Some(match table {
+        Some(t) if !t.is_empty() => format!("{t}.{key}"),
+        _ => key.to_string(),
+    })
 }
 
 /// Values that follow from a scenario.
