@@ -1,7 +1,8 @@
 //! Regression snapshot (insta) of `vistir scenario show` for each built-in scenario: every
 //! resolved value and every derived one (period, frame counts, intrinsics, eclipse fraction).
 //! A change here is a change of what the paper scenarios mean; review it, then accept with
-//! `cargo insta review` (or `INSTA_UPDATE=always`).
+//! `cargo insta review` (or `INSTA_UPDATE=always`). The snapshots live in
+//! `golden/regression/scenario_show/`.
 
 use std::process::Command;
 
@@ -14,6 +15,8 @@ fn scenario_show_is_stable() {
             .unwrap();
         assert!(out.status.success());
         let text = String::from_utf8(out.stdout).unwrap();
-        insta::assert_snapshot!(format!("show_{name}"), text);
+        insta::with_settings!({ snapshot_path => "../golden/regression/scenario_show", prepend_module_to_snapshot => false }, {
+            insta::assert_snapshot!(format!("show_{name}"), text);
+        });
     }
 }
