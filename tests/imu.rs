@@ -67,10 +67,11 @@ fn imu_truth_is_the_derivative_of_the_pose() {
     );
 }
 
-/// Measured: 5.2e-7 m (fixed), 4.3e-7 m (rotating) after one orbit; the bound is 1e-3 m.
+/// Measured: ≤ 5.9e-7 m after one orbit over all five cases; the bound is 1e-3 m, and the
+/// bound here is 1e-5 m.
 #[test]
 fn noise_free_dead_reckoning_reproduces_the_truth() {
-    const DEAD_RECKONING_TOL_M: f64 = 1e-3;
+    const DEAD_RECKONING_TOL_M: f64 = 1e-5;
     for name in CASES {
         let truth = one_orbit(name);
         let imu = truth.imu();

@@ -186,11 +186,15 @@ fn hill_track(
 }
 
 /// The initial relative velocity (Hill frame, m/s) whose numerically propagated motion best
-/// follows the HCW trajectory `hcw` over `duration_s`, in least squares on the positions
-/// sampled every 60 s. Gauss–Newton on the three velocity components, starting from HCW's own
-/// velocity, with forward-difference Jacobians (δ = 1 µm/s, where the map is linear to ~1e-9);
-/// the initial position stays the HCW one. Four iterations take the correction to its fixed
-/// point (the change of the last is below 1e-12 m/s).
+/// follows the HCW trajectory `hcw`, in least squares on the positions sampled every 60 s over
+/// the run (at most its first ten orbits, which bounds the cost of long runs). Gauss–Newton on
+/// the three velocity components, starting from HCW's own velocity, with forward-difference
+/// Jacobians; the initial position stays the HCW one.
+///
+/// The difference step δ = 1e-4 m/s moves the 15 m orbit by ~5 m over the run, against ~1e-5 m
+/// of accumulated RK4 round-off in a relative position, and the map is linear to far better
+/// than that. Measured (15 m, flyby, 50 m): the first step is 3e-4 / 8e-5 / 1e-3 m/s, the second
+/// ~1e-9 m/s — the round-off floor, worth ~5e-5 m of trajectory — so it stops below 1e-8 m/s.
 pub fn fitted_initial_velocity(
     target: &EciState,
     force: ForceModel,
@@ -199,7 +203,10 @@ pub fn fitted_initial_velocity(
     duration_s: f64,
 ) -> V3<f64> {
     const EVERY_S: f64 = 60.0;
-    const DELTA_M_S: f64 = 1e-6;
+    const DELTA_M_S: f64 = 1e-4;
+    const STOP_M_S: f64 = 1e-8;
+    const MAX_ORBITS: f64 = 10.0;
+    let duration_s = duration_s.min(MAX_ORBITS * std::f64::consts::TAU / n);
     let (rho, mut v) = hcw.state(n, 0.0);
     let want: Vec<V3<f64>> = (0..=(duration_s / EVERY_S).floor() as usize)
         .map(|k| hcw.state(n, k as f64 * EVERY_S).0)
@@ -235,7 +242,7 @@ pub fn fitted_initial_velocity(
             break;
         };
         v += step;
-        if step.norm() < 1e-12 {
+        if step.norm() < STOP_M_S {
             break;
         }
     }
