@@ -160,27 +160,44 @@ fn pointing(p: &V3<f64>, v: &V3<f64>) -> (Matrix3<f64>, V3<f64>) {
     (c, V3::new(z.dot(&y_dot), x.dot(&z_dot), y.dot(&x_dot)))
 }
 
-/// Hill-frame positions every `every_s` seconds over `duration_s` of the inspector started at
-/// (`rho`, `rho_dot`) relative to `target`, propagated with RK4 at `step_s`.
-fn hill_track(
+/// Step of the propagations inside the initial-state fit, s (the fit compares positions every
+/// 60 s; RK4 at 1 s is ~1e-12 m per orbit there).
+const FIT_STEP_S: f64 = 1.0;
+
+/// Target states every `every_s` seconds, `count + 1` of them, with their accelerations.
+fn target_track(
     target: &EciState,
+    force: ForceModel,
+    every_s: f64,
+    count: usize,
+) -> Vec<(EciState, V3<f64>)> {
+    let prop = OrbitPropagator::new(force, FIT_STEP_S);
+    let per_sample = (every_s / FIT_STEP_S).round() as usize;
+    std::iter::successors(Some(*target), |t| Some(prop.propagate(t, per_sample)))
+        .take(count + 1)
+        .map(|t| (t, force.acceleration(&t.r)))
+        .collect()
+}
+
+/// Hill-frame positions, at the times of `targets` (every `every_s` seconds), of the inspector
+/// started at (`rho`, `rho_dot`) relative to the first target state.
+fn hill_track(
+    targets: &[(EciState, V3<f64>)],
     force: ForceModel,
     rho: &V3<f64>,
     rho_dot: &V3<f64>,
-    duration_s: f64,
     every_s: f64,
 ) -> Vec<V3<f64>> {
-    const STEP_S: f64 = 1.0;
-    let prop = OrbitPropagator::new(force, STEP_S);
-    let per_sample = (every_s / STEP_S).round() as usize;
-    let mut tgt = *target;
-    let mut insp = inspector_state_from_hill(&tgt, &force.acceleration(&tgt.r), rho, rho_dot);
-    let count = (duration_s / every_s).floor() as usize;
-    let mut out = Vec::with_capacity(count + 1);
-    for _ in 0..=count {
-        out.push(relative_state_hill(&tgt, &force.acceleration(&tgt.r), &insp).0);
-        tgt = prop.propagate(&tgt, per_sample);
-        insp = prop.propagate(&insp, per_sample);
+    let prop = OrbitPropagator::new(force, FIT_STEP_S);
+    let per_sample = (every_s / FIT_STEP_S).round() as usize;
+    let (t0, a0) = &targets[0];
+    let mut insp = inspector_state_from_hill(t0, a0, rho, rho_dot);
+    let mut out = Vec::with_capacity(targets.len());
+    for (k, (tgt, acc)) in targets.iter().enumerate() {
+        if k > 0 {
+            insp = prop.propagate(&insp, per_sample);
+        }
+        out.push(relative_state_hill(tgt, acc, &insp).0);
     }
     out
 }
@@ -208,11 +225,14 @@ pub fn fitted_initial_velocity(
     const MAX_ORBITS: f64 = 10.0;
     let duration_s = duration_s.min(MAX_ORBITS * std::f64::consts::TAU / n);
     let (rho, mut v) = hcw.state(n, 0.0);
-    let want: Vec<V3<f64>> = (0..=(duration_s / EVERY_S).floor() as usize)
+    let count = (duration_s / EVERY_S).floor() as usize;
+    let want: Vec<V3<f64>> = (0..=count)
         .map(|k| hcw.state(n, k as f64 * EVERY_S).0)
         .collect();
+    // The target's motion does not depend on the inspector's: propagate it once.
+    let targets = target_track(target, force, EVERY_S, count);
     let residual = |v: &V3<f64>| -> Vec<V3<f64>> {
-        hill_track(target, force, &rho, v, duration_s, EVERY_S)
+        hill_track(&targets, force, &rho, v, EVERY_S)
             .iter()
             .zip(&want)
             .map(|(g, w)| g - w)
