@@ -352,3 +352,63 @@ fn lvlh_target_sees_the_hill_trajectory() {
     );
     assert!(spread < std::f64::consts::PI, "stays on one side");
 }
+
+/// Each validation rule names the field it guards (what the CLI prints and tools can match on).
+#[test]
+fn validation_errors_name_their_field() {
+    let base = BUILTIN[0].1;
+    let cases = [
+        ("duration_s = 16600.0", "duration_s = 0.0", "duration_s"),
+        (
+            "inclination_deg = 51.6",
+            "inclination_deg = 181.0",
+            "target_orbit.inclination_deg",
+        ),
+        (
+            "semi_major_axis_km = 6778.0",
+            "semi_major_axis_km = 6000.0",
+            "target_orbit.semi_major_axis_km",
+        ),
+        (
+            "beta_deg = 0.0\n# Local",
+            "beta_deg = 91.0\n# Local",
+            "sun.beta_deg",
+        ),
+        (
+            "imu_rate_hz = 10.0",
+            "imu_rate_hz = 0.05",
+            "timing.imu_rate_hz",
+        ),
+        (
+            "vfov_deg = 25.0",
+            "vfov_deg = 180.0",
+            "cameras.vis.vfov_deg",
+        ),
+        (
+            "gyro_random_walk_rad_s_sqrt_hz = 1e-6",
+            "gyro_random_walk_rad_s_sqrt_hz = -1e-6",
+            "imu.gyro_random_walk_rad_s_sqrt_hz",
+        ),
+        (
+            "bias_instability_pole = 0.5",
+            "bias_instability_pole = 1.0",
+            "imu.bias_instability_pole",
+        ),
+        (
+            "mode = \"inertial\"",
+            "mode = \"spin\"",
+            "target_attitude.spin_rate_rad_s",
+        ),
+        (
+            "image_rate_hz = 0.1",
+            "image_rate_hz = \"fast\"",
+            "timing.image_rate_hz",
+        ),
+    ];
+    for (from, to, field) in cases {
+        assert!(base.contains(from), "{from}");
+        let e = Scenario::from_toml_str(&base.replacen(from, to, 1), "case.toml").unwrap_err();
+        assert_eq!(e.field(), Some(field), "{to}: {e}");
+        assert!(e.to_string().starts_with("case.toml"), "{e}");
+    }
+}
