@@ -12,7 +12,10 @@
 //! is a plain function of plain values, so each can be run and checked on its own, and each is
 //! cross-checked against an independent reference tool in `tests/`.
 
+pub mod camera;
 pub mod frames;
+pub mod fusion;
+pub mod imgproc;
 pub mod imu;
 pub mod io;
 pub mod orbit;

@@ -14,6 +14,8 @@ use vistir::io::{StagedDir, csv, tum};
 use vistir::report::plots::{Line3, SecondaryAxis, Series, plot_series, plot_trajectory_3d};
 use vistir::scenario::{BUILTIN, DEFAULT_SCENARIO, Scenario, TruthSeries, generate_truth};
 
+mod cli_image;
+
 /// vistir: a testbench for navigating an inspector spacecraft around a target satellite with
 /// visible and thermal-infrared cameras, after the paper's six scenarios.
 #[derive(Parser)]
@@ -61,6 +63,19 @@ enum Command {
         #[arg(long)]
         no_plots: bool,
     },
+    /// Image kernels on PNG files: CLAHE and bicubic resize.
+    Image {
+        #[command(subcommand)]
+        action: cli_image::ImageAction,
+    },
+    /// Fuse a VIS and a TIR image (TSIFSD or ADF), or score a fusion (`fuse metrics`).
+    #[command(args_conflicts_with_subcommands = true, subcommand_negates_reqs = true)]
+    Fuse {
+        #[command(subcommand)]
+        action: Option<cli_image::FuseAction>,
+        #[command(flatten)]
+        args: cli_image::FuseArgs,
+    },
 }
 
 #[derive(Subcommand)]
@@ -75,12 +90,12 @@ enum ScenarioAction {
 }
 
 /// An error and the exit code it deserves: 2 for bad input, 1 for everything else.
-struct Failure {
+pub(crate) struct Failure {
     code: u8,
     error: anyhow::Error,
 }
 
-fn input_error(e: impl Into<anyhow::Error>) -> Failure {
+pub(crate) fn input_error(e: impl Into<anyhow::Error>) -> Failure {
     Failure {
         code: 2,
         error: e.into(),
@@ -137,6 +152,8 @@ fn run(cli: Cli) -> Result<(), Failure> {
             writeln!(out, "{}", toml::to_string_pretty(&s.derived())?)?;
             Ok(())
         }
+        Command::Image { action } => cli_image::run_image(action),
+        Command::Fuse { action, args } => cli_image::run_fuse(action, args),
         Command::Truth {
             scenario,
             out,

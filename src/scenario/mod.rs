@@ -18,6 +18,7 @@ use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
+pub use crate::camera::Intrinsics;
 use crate::imu::ImuNoiseParams;
 use crate::orbit::{
     ForceModel, HcwOrbit, ShadowModel, analytic_eclipse_fraction, mean_motion, orbital_period,
@@ -241,6 +242,40 @@ impl Timing {
 pub struct Cameras {
     pub vis: CameraSpec,
     pub tir: CameraSpec,
+    /// How the TIR camera is mounted relative to the VIS camera.
+    #[serde(default)]
+    pub tir_mounting: Mounting,
+}
+
+/// The TIR camera's orientation relative to the VIS camera (whose frame is `Cam`). Both share
+/// the optical centre (the truth has one camera pose), so TIR → VIS registration is an exact
+/// homography: the paper's "transformation matrix found during imager calibration".
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Mounting {
+    /// Rotation vector (axis × angle, degrees) of `R_vis_tir`, which turns TIR camera axes
+    /// into VIS camera axes. Zero: parallel boresights.
+    pub vis_from_tir_rotvec_deg: [f64; 3],
+}
+
+impl Mounting {
+    /// `R_vis_tir`.
+    pub fn vis_from_tir(&self) -> nalgebra::Matrix3<f64> {
+        let v = nalgebra::Vector3::from(self.vis_from_tir_rotvec_deg).map(f64::to_radians);
+        nalgebra::Rotation3::new(v).into_inner()
+    }
+}
+
+impl Cameras {
+    /// The homography taking TIR pixels to VIS pixels (`dst_from_src` for a warp of the TIR
+    /// image onto the VIS grid).
+    pub fn vis_from_tir_homography(&self) -> nalgebra::Matrix3<f64> {
+        crate::camera::homography_between(
+            &self.vis.intrinsics(),
+            &self.tir.intrinsics(),
+            &self.tir_mounting.vis_from_tir(),
+        )
+    }
 }
 
 /// A pinhole camera by resolution and full fields of view.
@@ -255,29 +290,14 @@ pub struct CameraSpec {
     pub vfov_deg: f64,
 }
 
-/// OpenCV pinhole intrinsics, pixels; pixel (0, 0)'s centre is at (0, 0), so the optical axis
-/// meets the image at ((w−1)/2, (h−1)/2).
-#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
-pub struct Intrinsics {
-    pub fx: f64,
-    pub fy: f64,
-    pub cx: f64,
-    pub cy: f64,
-    pub width: u32,
-    pub height: u32,
-}
-
 impl CameraSpec {
     pub fn intrinsics(&self) -> Intrinsics {
-        let (w, h) = (self.width_px as f64, self.height_px as f64);
-        Intrinsics {
-            fx: 0.5 * w / (0.5 * self.hfov_deg.to_radians()).tan(),
-            fy: 0.5 * h / (0.5 * self.vfov_deg.to_radians()).tan(),
-            cx: 0.5 * (w - 1.0),
-            cy: 0.5 * (h - 1.0),
-            width: self.width_px,
-            height: self.height_px,
-        }
+        Intrinsics::from_fov(
+            self.width_px,
+            self.height_px,
+            self.hfov_deg.to_radians(),
+            self.vfov_deg.to_radians(),
+        )
     }
 }
 
@@ -531,6 +551,14 @@ impl Scenario {
                         format!("must be in (0, 180), got {v}"),
                     );
                 }
+            }
+        }
+        for (k, v) in self.cameras.tir_mounting.vis_from_tir_rotvec_deg.iter().enumerate() {
+            if !(v.is_finite() && v.abs() <= 180.0) {
+                return bad(
+                    &format!("cameras.tir_mounting.vis_from_tir_rotvec_deg[{k}]"),
+                    format!("must be a finite angle within ±180°, got {v}"),
+                );
             }
         }
         self.imu

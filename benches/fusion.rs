@@ -1,0 +1,57 @@
+//! TSIFSD and ADF (paper defaults, vistir mode) on a 1024×1024 VIS/TIR pair, single-threaded.
+//!
+//! The pair is seeded structured content: black sky, a textured bright target in VIS (ChaCha8
+//! seed 2016) and a smooth warm blob on a constant sky level in TIR. Goals from the issue:
+//! TSIFSD ≤ 10 ms and ADF ≤ 40 ms on one core. Measured once on the shared 2-core machine (others
+//! building): TSIFSD 15.8 ms, ADF 235 ms (medians). Neither goal is met yet. The NumPy
+//! transcription takes 284 ms and 2520 ms on the same kind of pair.
+//!
+//! Run with `cargo bench --bench fusion`.
+
+use criterion::{Criterion, criterion_group, criterion_main};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use vistir::fusion::adf::{AdfParams, adf_into};
+use vistir::fusion::tsifsd::{TsifsdParams, tsifsd_into};
+use vistir::imgproc::GrayU8;
+
+const SIDE: usize = 1024;
+
+/// The bench pair (VIS, TIR); `reference/fusion_vifb.py` timings use the same construction.
+fn space_pair(side: usize, seed: u64) -> (GrayU8, GrayU8) {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let c = side as f64 / 2.0;
+    let vis = GrayU8::from_fn(side, side, |x, y| {
+        let inside =
+            (x as f64 - c).abs() < side as f64 * 0.3 && (y as f64 - c).abs() < side as f64 * 0.2;
+        if inside {
+            100 + rng.random::<u8>() % 140
+        } else {
+            0
+        }
+    });
+    let tir = GrayU8::from_fn(side, side, |x, y| {
+        let r2 = ((x as f64 - c).powi(2) + (y as f64 - c).powi(2)) / (side as f64 * 0.25).powi(2);
+        (20.0 + 200.0 * (-r2).exp()).round() as u8
+    });
+    (vis, tir)
+}
+
+fn fusion(c: &mut Criterion) {
+    let (vis, tir) = space_pair(SIDE, 2016);
+    let mut dst = GrayU8::new(SIDE, SIDE);
+    let mut group = c.benchmark_group("fusion_1024x1024");
+    group.sample_size(10);
+    let tp = TsifsdParams::default();
+    group.bench_function("tsifsd", |b| {
+        b.iter(|| tsifsd_into(&vis, &tir, &tp, &mut dst).expect("valid pair"))
+    });
+    let ap = AdfParams::default();
+    group.bench_function("adf", |b| {
+        b.iter(|| adf_into(&vis, &tir, &ap, &mut dst).expect("valid pair"))
+    });
+    group.finish();
+}
+
+criterion_group!(benches, fusion);
+criterion_main!(benches);

@@ -1,0 +1,50 @@
+//! One VIS/TIR frame pair (1024² VIS, 640×512 TIR, the paper's cameras) through the whole
+//! preprocessing — masks, CLAHE on both, TIR bicubic upscale + pad + registration warp — and
+//! both fusions, single-threaded. The goal is ≤ 60 ms on one core.
+
+use criterion::{Criterion, criterion_group, criterion_main};
+use nalgebra::Vector3;
+use vistir::camera::Intrinsics;
+use vistir::fusion::pipeline::{PreprocessParams, Registration, preprocess_pair};
+use vistir::imgproc::{Gray, GrayU8};
+use vistir::scenario::Scenario;
+
+/// A textured disc on a dark, slightly noisy sky, as both cameras would see it.
+fn render(k: &Intrinsics, texture: f64) -> GrayU8 {
+    let k_inv = k.matrix().try_inverse().unwrap();
+    let mut seed = 7u64;
+    Gray::from_fn(k.width as usize, k.height as usize, |u, v| {
+        seed = seed
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        let noise = (seed >> 61) as f64;
+        let d = k_inv * Vector3::new(u as f64, v as f64, 1.0);
+        let (x, y) = (d.x / d.z, d.y / d.z);
+        if x * x + y * y < 0.09 * 0.09 {
+            (110.0 + 60.0 * (x * 300.0 * texture).sin() * (y * 250.0).cos() + noise) as u8
+        } else {
+            noise as u8
+        }
+    })
+}
+
+fn pipeline(c: &mut Criterion) {
+    let s = Scenario::builtin("15m-range").unwrap();
+    let (kv, kt) = (s.cameras.vis.intrinsics(), s.cameras.tir.intrinsics());
+    let (vis, tir) = (render(&kv, 1.0), render(&kt, 0.4));
+    let reg = Registration {
+        vis_width: 1024,
+        vis_height: 1024,
+        vis_from_tir: s.cameras.vis_from_tir_homography(),
+    };
+    let params = PreprocessParams::default();
+    let mut group = c.benchmark_group("pipeline");
+    group.sample_size(10);
+    group.bench_function("frame-pair-1024-640x512", |b| {
+        b.iter(|| preprocess_pair(&vis, &tir, &reg, &params).unwrap())
+    });
+    group.finish();
+}
+
+criterion_group!(benches, pipeline);
+criterion_main!(benches);

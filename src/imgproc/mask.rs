@@ -1,0 +1,119 @@
+//! Threshold mask of the target against the dark sky, and its application.
+//!
+//! The paper masks each frame before CLAHE so that the equalisation does not amplify the
+//! background's noise. A pixel is target when its value exceeds `threshold`; an optional
+//! morphological opening (erosion then dilation with a `(2r+1)²` square) removes isolated hot
+//! pixels and noise spikes that pass the threshold, and an optional dilation grows the mask to
+//! keep the target's dim limb. Both use separable running min/max, O(r) per pixel.
+
+use super::image::{Gray, GrayU8, ImageError};
+
+/// Parameters of [`target_mask`].
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MaskParams {
+    /// A pixel is target when its value is strictly greater than this (DN, 8-bit).
+    pub threshold: u8,
+    /// Radius of the opening that removes specks, pixels (0: none).
+    pub open_radius: usize,
+    /// Radius of the final dilation that keeps the limb, pixels (0: none).
+    pub dilate_radius: usize,
+}
+
+impl Default for MaskParams {
+    /// Threshold 12 DN: above a few sigma of the sensor's dark noise at 8 bits; radius-1 opening
+    /// and radius-2 dilation. Untuned until rendered frames exist.
+    fn default() -> Self {
+        Self { threshold: 12, open_radius: 1, dilate_radius: 2 }
+    }
+}
+
+/// 255 where the target is, 0 elsewhere.
+pub fn target_mask(src: &GrayU8, params: &MaskParams) -> Result<GrayU8, ImageError> {
+    src.check_not_empty("mask input")?;
+    let mut mask = src.map(|v| if v > params.threshold { 255 } else { 0 });
+    if params.open_radius > 0 {
+        mask = morph(&mask, params.open_radius, Op::Min);
+        mask = morph(&mask, params.open_radius, Op::Max);
+    }
+    if params.dilate_radius > 0 {
+        mask = morph(&mask, params.dilate_radius, Op::Max);
+    }
+    Ok(mask)
+}
+
+/// `src` where `mask` is non-zero, 0 elsewhere, into `dst`.
+pub fn apply_mask(src: &GrayU8, mask: &GrayU8, dst: &mut GrayU8) -> Result<(), ImageError> {
+    src.check_same_size(mask, "mask and image")?;
+    if dst.size() != src.size() {
+        *dst = Gray::new(src.width(), src.height());
+    }
+    for ((d, &s), &m) in dst.data_mut().iter_mut().zip(src.data()).zip(mask.data()) {
+        *d = if m != 0 { s } else { 0 };
+    }
+    Ok(())
+}
+
+#[derive(Clone, Copy)]
+enum Op {
+    Min,
+    Max,
+}
+
+/// Erosion (`Min`) or dilation (`Max`) with a `(2r+1)²` square, borders replicated (the window
+/// is clipped to the image).
+fn morph(src: &GrayU8, r: usize, op: Op) -> GrayU8 {
+    let pick = |a: u8, b: u8| match op {
+        Op::Min => a.min(b),
+        Op::Max => a.max(b),
+    };
+    let (w, h) = src.size();
+    let mut rows = Gray::new(w, h);
+    for y in 0..h {
+        let line = src.row(y);
+        let out = rows.row_mut(y);
+        for x in 0..w {
+            let (a, b) = (x.saturating_sub(r), (x + r).min(w - 1));
+            out[x] = line[a..=b].iter().copied().reduce(pick).expect("window is never empty");
+        }
+    }
+    let mut out = Gray::new(w, h);
+    for y in 0..h {
+        let (a, b) = (y.saturating_sub(r), (y + r).min(h - 1));
+        for x in 0..w {
+            let v = (a..=b).map(|yy| rows.get(x, yy)).reduce(pick).expect("window is never empty");
+            out.set(x, y, v);
+        }
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn speck_is_removed_target_is_kept_and_grown() {
+        let mut img = Gray::<u8>::new(40, 30);
+        for y in 10..20 {
+            for x in 12..25 {
+                img.set(x, y, 120);
+            }
+        }
+        img.set(3, 3, 250); // a hot pixel
+        let mask = target_mask(&img, &MaskParams::default()).unwrap();
+        assert_eq!(mask.get(3, 3), 0, "opening removes an isolated pixel");
+        assert_eq!(mask.get(15, 15), 255);
+        assert_eq!(mask.get(10, 15), 255, "dilation by 2 keeps the limb");
+        assert_eq!(mask.get(9, 15), 0);
+        let plain = target_mask(&img, &MaskParams { threshold: 12, open_radius: 0, dilate_radius: 0 }).unwrap();
+        assert_eq!(plain.get(3, 3), 255);
+        assert_eq!(plain.data().iter().filter(|&&m| m != 0).count(), 10 * 13 + 1);
+        let mut out = Gray::new(0, 0);
+        apply_mask(&img, &mask, &mut out).unwrap();
+        assert_eq!(out.get(3, 3), 0);
+        assert_eq!(out.get(15, 15), 120);
+        assert!(target_mask(&Gray::new(0, 0), &MaskParams::default()).is_err());
+        assert!(apply_mask(&img, &Gray::new(2, 2), &mut out).is_err());
+    }
+}

@@ -1,0 +1,83 @@
+//! One synthetic VIS/TIR frame pair through the whole preprocessing: mask, CLAHE, TIR upscale
+//! and registration, TSIFSD and ADF.
+
+use nalgebra::{Matrix3, Vector3};
+use vistir::camera::Intrinsics;
+use vistir::fusion::pipeline::{PreprocessParams, Registration, preprocess_pair};
+use vistir::imgproc::{Gray, GrayU8};
+use vistir::scenario::Scenario;
+
+/// A disc-shaped target 0.12 rad across on a black sky (with faint deterministic noise), seen
+/// by camera `k` whose axes are turned into the VIS camera's by `vis_from_cam`.
+fn render(k: &Intrinsics, vis_from_cam: &Matrix3<f64>, texture: f64) -> GrayU8 {
+    let k_inv = k.matrix().try_inverse().unwrap();
+    let mut seed = 0x9e37_79b9_7f4a_7c15u64;
+    Gray::from_fn(k.width as usize, k.height as usize, |u, v| {
+        seed = seed
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        let noise = (seed >> 61) as f64; // 0..7 DN of dark noise
+        let d = vis_from_cam * (k_inv * Vector3::new(u as f64, v as f64, 1.0));
+        let (x, y) = (d.x / d.z, d.y / d.z);
+        if x * x + y * y < 0.06 * 0.06 {
+            (110.0 + 60.0 * (x * 300.0 * texture).sin() * (y * 250.0).cos() + noise)
+                .clamp(0.0, 255.0) as u8
+        } else {
+            noise as u8
+        }
+    })
+}
+
+fn iou(a: &GrayU8, b: &GrayU8) -> f64 {
+    let (mut inter, mut union) = (0usize, 0usize);
+    for (&p, &q) in a.data().iter().zip(b.data()) {
+        inter += (p != 0 && q != 0) as usize;
+        union += (p != 0 || q != 0) as usize;
+    }
+    inter as f64 / union as f64
+}
+
+/// Measured: VIS/TIR mask IoU 0.966 after registration; the bound 0.95 allows the TIR's coarser
+/// pixels (2 VIS px each) and the masks' 2 px dilation along the disc's edge.
+#[test]
+fn a_frame_pair_becomes_four_registered_streams() {
+    const MASK_IOU_MIN: f64 = 0.95;
+    let s = Scenario::builtin("15m-range").unwrap();
+    let (kv, kt) = (s.cameras.vis.intrinsics(), s.cameras.tir.intrinsics());
+    let vis = render(&kv, &Matrix3::identity(), 1.0);
+    let tir = render(&kt, &s.cameras.tir_mounting.vis_from_tir(), 0.4);
+    let reg = Registration {
+        vis_width: 1024,
+        vis_height: 1024,
+        vis_from_tir: s.cameras.vis_from_tir_homography(),
+    };
+    let params = PreprocessParams::default();
+    let out = preprocess_pair(&vis, &tir, &reg, &params).unwrap();
+    for (name, img) in [
+        ("vis", &out.vis),
+        ("tir", &out.tir),
+        ("tsifsd", &out.tsifsd),
+        ("adf", &out.adf),
+        ("vis_mask", &out.vis_mask),
+        ("tir_mask", &out.tir_mask),
+    ] {
+        assert_eq!(img.size(), (1024, 1024), "{name}");
+    }
+    let overlap = iou(&out.vis_mask, &out.tir_mask);
+    eprintln!("pipeline: VIS/TIR mask IoU after registration {overlap:.4}");
+    assert!(overlap > MASK_IOU_MIN, "{overlap}");
+    // The dark-noise specks are gone from the masks, and the masked sky stays near black.
+    assert_eq!(out.vis_mask.get(5, 5), 0);
+    assert!(
+        out.vis.get(5, 5) < 20,
+        "sky after CLAHE: {}",
+        out.vis.get(5, 5)
+    );
+    // The fused streams carry the target.
+    let centre = |img: &GrayU8| img.get(512, 512);
+    assert!(centre(&out.tsifsd) > 40 && centre(&out.adf) > 40);
+    // Deterministic.
+    assert_eq!(preprocess_pair(&vis, &tir, &reg, &params).unwrap(), out);
+    // A VIS frame of the wrong size is refused.
+    assert!(preprocess_pair(&tir, &tir, &reg, &params).is_err());
+}
