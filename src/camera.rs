@@ -48,7 +48,10 @@ impl Intrinsics {
 /// cameras; for cameras a baseline `d` apart it is the homography at infinite depth, off by
 /// `f·d/Z` pixels at depth `Z`.
 pub fn homography_between(a: &Intrinsics, b: &Intrinsics, a_from_b: &Matrix3<f64>) -> Matrix3<f64> {
-    let kb_inv = b.matrix().try_inverse().expect("focal lengths are positive");
+    let kb_inv = b
+        .matrix()
+        .try_inverse()
+        .expect("focal lengths are positive");
     a.matrix() * a_from_b * kb_inv
 }
 
@@ -62,7 +65,11 @@ mod tests {
         let tir = Intrinsics::from_fov(640, 512, 31.25f64.to_radians(), 25f64.to_radians());
         let r = nalgebra::Rotation3::from_euler_angles(0.002, -0.001, 0.003).into_inner();
         let h = homography_between(&vis, &tir, &r);
-        for p in [Vector3::new(0.3, -0.2, 15.0), Vector3::new(-1.0, 0.7, 12.0), Vector3::zeros() + Vector3::z()] {
+        for p in [
+            Vector3::new(0.3, -0.2, 15.0),
+            Vector3::new(-1.0, 0.7, 12.0),
+            Vector3::zeros() + Vector3::z(),
+        ] {
             let (ut, vt) = tir.project(&p);
             let (uv, vv) = vis.project(&(r * p));
             let q = h * Vector3::new(ut, vt, 1.0);

@@ -205,7 +205,10 @@ sensor = 13
         }
     );
     assert_eq!(s.lighting.vis, VisLighting::FullyLit);
-    assert_eq!(s.cameras.tir_mounting.vis_from_tir_rotvec_deg, [0.1, -0.2, 0.3]);
+    assert_eq!(
+        s.cameras.tir_mounting.vis_from_tir_rotvec_deg,
+        [0.1, -0.2, 0.3]
+    );
     assert_eq!(s.timing.substeps(), 5);
     assert_eq!(s.frame_count(), 51);
     assert_eq!(s.imu_sample_count(), 2001);

@@ -9,11 +9,27 @@
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum ImageError {
     #[error("{what}: {width}×{height} needs {expected} samples, got {got}")]
-    DataLength { what: String, width: usize, height: usize, expected: usize, got: usize },
+    DataLength {
+        what: String,
+        width: usize,
+        height: usize,
+        expected: usize,
+        got: usize,
+    },
     #[error("{what}: the image is empty ({width}×{height})")]
-    Empty { what: String, width: usize, height: usize },
+    Empty {
+        what: String,
+        width: usize,
+        height: usize,
+    },
     #[error("{what}: sizes differ ({a_width}×{a_height} vs {b_width}×{b_height})")]
-    SizeMismatch { what: String, a_width: usize, a_height: usize, b_width: usize, b_height: usize },
+    SizeMismatch {
+        what: String,
+        a_width: usize,
+        a_height: usize,
+        b_width: usize,
+        b_height: usize,
+    },
     #[error("{what}: {reason}")]
     Invalid { what: String, reason: String },
 }
@@ -34,24 +50,49 @@ pub type GrayF64 = Gray<f64>;
 impl<T: Copy + Default> Gray<T> {
     /// An image of `width × height` default (zero) samples. Either size may be 0.
     pub fn new(width: usize, height: usize) -> Self {
-        Self { width, height, data: vec![T::default(); width * height] }
+        Self {
+            width,
+            height,
+            data: vec![T::default(); width * height],
+        }
     }
 
     /// An image filled with `value`.
     pub fn filled(width: usize, height: usize, value: T) -> Self {
-        Self { width, height, data: vec![value; width * height] }
+        Self {
+            width,
+            height,
+            data: vec![value; width * height],
+        }
     }
 
     /// Wraps row-major `data`; `what` names the image in the error.
-    pub fn from_vec(width: usize, height: usize, data: Vec<T>, what: &str) -> Result<Self, ImageError> {
-        let expected = width.checked_mul(height).ok_or_else(|| ImageError::Invalid {
-            what: what.into(),
-            reason: format!("{width}×{height} overflows"),
-        })?;
+    pub fn from_vec(
+        width: usize,
+        height: usize,
+        data: Vec<T>,
+        what: &str,
+    ) -> Result<Self, ImageError> {
+        let expected = width
+            .checked_mul(height)
+            .ok_or_else(|| ImageError::Invalid {
+                what: what.into(),
+                reason: format!("{width}×{height} overflows"),
+            })?;
         if data.len() != expected {
-            return Err(ImageError::DataLength { what: what.into(), width, height, expected, got: data.len() });
+            return Err(ImageError::DataLength {
+                what: what.into(),
+                width,
+                height,
+                expected,
+                got: data.len(),
+            });
         }
-        Ok(Self { width, height, data })
+        Ok(Self {
+            width,
+            height,
+            data,
+        })
     }
 
     /// An image whose sample at (x, y) is `f(x, y)`.
@@ -62,7 +103,11 @@ impl<T: Copy + Default> Gray<T> {
                 data.push(f(x, y));
             }
         }
-        Self { width, height, data }
+        Self {
+            width,
+            height,
+            data,
+        }
     }
 
     pub fn width(&self) -> usize {
@@ -121,7 +166,11 @@ impl<T: Copy + Default> Gray<T> {
 
     /// A new image with `f` applied to every sample.
     pub fn map<U: Copy + Default>(&self, f: impl FnMut(T) -> U) -> Gray<U> {
-        Gray { width: self.width, height: self.height, data: self.data.iter().copied().map(f).collect() }
+        Gray {
+            width: self.width,
+            height: self.height,
+            data: self.data.iter().copied().map(f).collect(),
+        }
     }
 
     /// Errors unless `self` and `other` have the same size.
@@ -142,7 +191,11 @@ impl<T: Copy + Default> Gray<T> {
     /// Errors if the image has no samples.
     pub fn check_not_empty(&self, what: &str) -> Result<(), ImageError> {
         if self.is_empty() {
-            Err(ImageError::Empty { what: what.into(), width: self.width, height: self.height })
+            Err(ImageError::Empty {
+                what: what.into(),
+                width: self.width,
+                height: self.height,
+            })
         } else {
             Ok(())
         }

@@ -24,7 +24,11 @@ impl Default for MaskParams {
     /// Threshold 12 DN: above a few sigma of the sensor's dark noise at 8 bits; radius-1 opening
     /// and radius-2 dilation. Untuned until rendered frames exist.
     fn default() -> Self {
-        Self { threshold: 12, open_radius: 1, dilate_radius: 2 }
+        Self {
+            threshold: 12,
+            open_radius: 1,
+            dilate_radius: 2,
+        }
     }
 }
 
@@ -74,14 +78,21 @@ fn morph(src: &GrayU8, r: usize, op: Op) -> GrayU8 {
         let out = rows.row_mut(y);
         for x in 0..w {
             let (a, b) = (x.saturating_sub(r), (x + r).min(w - 1));
-            out[x] = line[a..=b].iter().copied().reduce(pick).expect("window is never empty");
+            out[x] = line[a..=b]
+                .iter()
+                .copied()
+                .reduce(pick)
+                .expect("window is never empty");
         }
     }
     let mut out = Gray::new(w, h);
     for y in 0..h {
         let (a, b) = (y.saturating_sub(r), (y + r).min(h - 1));
         for x in 0..w {
-            let v = (a..=b).map(|yy| rows.get(x, yy)).reduce(pick).expect("window is never empty");
+            let v = (a..=b)
+                .map(|yy| rows.get(x, yy))
+                .reduce(pick)
+                .expect("window is never empty");
             out.set(x, y, v);
         }
     }
@@ -106,9 +117,20 @@ mod tests {
         assert_eq!(mask.get(15, 15), 255);
         assert_eq!(mask.get(10, 15), 255, "dilation by 2 keeps the limb");
         assert_eq!(mask.get(9, 15), 0);
-        let plain = target_mask(&img, &MaskParams { threshold: 12, open_radius: 0, dilate_radius: 0 }).unwrap();
+        let plain = target_mask(
+            &img,
+            &MaskParams {
+                threshold: 12,
+                open_radius: 0,
+                dilate_radius: 0,
+            },
+        )
+        .unwrap();
         assert_eq!(plain.get(3, 3), 255);
-        assert_eq!(plain.data().iter().filter(|&&m| m != 0).count(), 10 * 13 + 1);
+        assert_eq!(
+            plain.data().iter().filter(|&&m| m != 0).count(),
+            10 * 13 + 1
+        );
         let mut out = Gray::new(0, 0);
         apply_mask(&img, &mask, &mut out).unwrap();
         assert_eq!(out.get(3, 3), 0);

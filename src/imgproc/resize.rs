@@ -16,9 +16,11 @@
 //!   (`cvtps2dq`) and saturated; the last `width mod 8` columns take the scalar fixed-point tail,
 //!   `(Σ S·β + 2²¹) >> 22`, saturated. The two differ on ties and on `f32` rounding, so both are
 //!   reproduced as they are.
-//! * `f32`: `f32` weights, horizontal sum left to right; vertical `S0·b0 + (S1·b1 + (S2·b2 + S3·b3))`
-//!   for every full group of 4 columns (`VResizeCubicVec_32f`) and `((S0·b0 + S1·b1) + S2·b2) + S3·b3`
-//!   for the tail.
+//! * `f32`: `f32` weights, horizontal sum left to right; vertical
+//!   `S0·b0 + (S1·b1 + (S2·b2 + S3·b3))` for every full group of 4 columns
+//!   (`VResizeCubicVec_32f`) and `((S0·b0 + S1·b1) + S2·b2) + S3·b3` for the tail.
+//! * The group widths (8 and 4) are those of a 128-bit SIMD baseline, which the x86-64 builds of
+//!   OpenCV use for `resize.cpp`; a build with a 256-bit baseline would move the split.
 //! * `dst` of the same size as `src` is a copy (as in `cv::resize`; the kernel gives the same).
 //!
 //! No fused multiply-add anywhere: OpenCV's x86-64 build (baseline SSE2) does not contract, and a

@@ -19,19 +19,36 @@ pub enum ImageFileError {
     #[error("{}: not a readable image: {message}", path.display())]
     Decode { path: PathBuf, message: String },
     #[error("{}: is {found}; {wanted} is needed", path.display())]
-    WrongType { path: PathBuf, found: String, wanted: &'static str },
+    WrongType {
+        path: PathBuf,
+        found: String,
+        wanted: &'static str,
+    },
     #[error("{}: cannot write an empty ({width}×{height}) image", path.display())]
-    Empty { path: PathBuf, width: usize, height: usize },
+    Empty {
+        path: PathBuf,
+        width: usize,
+        height: usize,
+    },
     #[error("{}: cannot encode PNG: {message}", path.display())]
     Encode { path: PathBuf, message: String },
 }
 
 fn decode(path: &Path) -> Result<image::DynamicImage, ImageFileError> {
     let reader = image::ImageReader::open(path)
-        .map_err(|source| ImageFileError::Io { path: path.to_path_buf(), source })?
+        .map_err(|source| ImageFileError::Io {
+            path: path.to_path_buf(),
+            source,
+        })?
         .with_guessed_format()
-        .map_err(|source| ImageFileError::Io { path: path.to_path_buf(), source })?;
-    reader.decode().map_err(|e| ImageFileError::Decode { path: path.to_path_buf(), message: e.to_string() })
+        .map_err(|source| ImageFileError::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
+    reader.decode().map_err(|e| ImageFileError::Decode {
+        path: path.to_path_buf(),
+        message: e.to_string(),
+    })
 }
 
 fn colour_name(img: &image::DynamicImage) -> String {
@@ -54,7 +71,10 @@ pub fn read_gray_u8(path: &Path) -> Result<GrayU8, ImageFileError> {
     match decode(path)? {
         image::DynamicImage::ImageLuma8(img) => {
             let (w, h) = (img.width() as usize, img.height() as usize);
-            Ok(Gray::from_vec(w, h, img.into_raw(), "decoded image").expect("the decoder sized it"))
+            Ok(
+                Gray::from_vec(w, h, img.into_raw(), "decoded image")
+                    .expect("the decoder sized it"),
+            )
         }
         other => Err(ImageFileError::WrongType {
             path: path.to_path_buf(),
@@ -69,7 +89,10 @@ pub fn read_gray_u16(path: &Path) -> Result<GrayU16, ImageFileError> {
     match decode(path)? {
         image::DynamicImage::ImageLuma16(img) => {
             let (w, h) = (img.width() as usize, img.height() as usize);
-            Ok(Gray::from_vec(w, h, img.into_raw(), "decoded image").expect("the decoder sized it"))
+            Ok(
+                Gray::from_vec(w, h, img.into_raw(), "decoded image")
+                    .expect("the decoder sized it"),
+            )
         }
         other => Err(ImageFileError::WrongType {
             path: path.to_path_buf(),
@@ -80,16 +103,29 @@ pub fn read_gray_u16(path: &Path) -> Result<GrayU16, ImageFileError> {
 }
 
 /// Writes `bytes` to `path` through a temporary file in the same folder.
-fn write_atomically(path: &Path, encode: impl FnOnce(&mut dyn Write) -> Result<(), String>) -> Result<(), ImageFileError> {
+fn write_atomically(
+    path: &Path,
+    encode: impl FnOnce(&mut dyn Write) -> Result<(), String>,
+) -> Result<(), ImageFileError> {
     let dir = match path.parent() {
         Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
         _ => PathBuf::from("."),
     };
-    let io = |source| ImageFileError::Io { path: path.to_path_buf(), source };
-    let mut tmp = tempfile::Builder::new().prefix(".vistir-").suffix(".partial").tempfile_in(&dir).map_err(io)?;
+    let io = |source| ImageFileError::Io {
+        path: path.to_path_buf(),
+        source,
+    };
+    let mut tmp = tempfile::Builder::new()
+        .prefix(".vistir-")
+        .suffix(".partial")
+        .tempfile_in(&dir)
+        .map_err(io)?;
     {
         let mut buf = std::io::BufWriter::new(tmp.as_file_mut());
-        encode(&mut buf).map_err(|message| ImageFileError::Encode { path: path.to_path_buf(), message })?;
+        encode(&mut buf).map_err(|message| ImageFileError::Encode {
+            path: path.to_path_buf(),
+            message,
+        })?;
         buf.flush().map_err(io)?;
     }
     tmp.persist(path).map_err(|e| io(e.error))?;
@@ -99,11 +135,20 @@ fn write_atomically(path: &Path, encode: impl FnOnce(&mut dyn Write) -> Result<(
 /// Writes an 8-bit grey PNG.
 pub fn write_png_u8(path: &Path, img: &GrayU8) -> Result<(), ImageFileError> {
     if img.is_empty() {
-        return Err(ImageFileError::Empty { path: path.to_path_buf(), width: img.width(), height: img.height() });
+        return Err(ImageFileError::Empty {
+            path: path.to_path_buf(),
+            width: img.width(),
+            height: img.height(),
+        });
     }
     write_atomically(path, |w| {
         image::codecs::png::PngEncoder::new(w)
-            .write_image(img.data(), img.width() as u32, img.height() as u32, image::ExtendedColorType::L8)
+            .write_image(
+                img.data(),
+                img.width() as u32,
+                img.height() as u32,
+                image::ExtendedColorType::L8,
+            )
             .map_err(|e| e.to_string())
     })
 }
@@ -111,13 +156,22 @@ pub fn write_png_u8(path: &Path, img: &GrayU8) -> Result<(), ImageFileError> {
 /// Writes a 16-bit grey PNG.
 pub fn write_png_u16(path: &Path, img: &GrayU16) -> Result<(), ImageFileError> {
     if img.is_empty() {
-        return Err(ImageFileError::Empty { path: path.to_path_buf(), width: img.width(), height: img.height() });
+        return Err(ImageFileError::Empty {
+            path: path.to_path_buf(),
+            width: img.width(),
+            height: img.height(),
+        });
     }
     // The encoder takes 16-bit samples as native-endian bytes.
     let bytes: Vec<u8> = img.data().iter().flat_map(|v| v.to_ne_bytes()).collect();
     write_atomically(path, |w| {
         image::codecs::png::PngEncoder::new(w)
-            .write_image(&bytes, img.width() as u32, img.height() as u32, image::ExtendedColorType::L16)
+            .write_image(
+                &bytes,
+                img.width() as u32,
+                img.height() as u32,
+                image::ExtendedColorType::L16,
+            )
             .map_err(|e| e.to_string())
     })
 }
@@ -139,7 +193,10 @@ mod tests {
         let q = dir.path().join("b.png");
         write_png_u16(&q, &wide).unwrap();
         assert_eq!(read_gray_u16(&q).unwrap(), wide);
-        assert!(matches!(read_gray_u8(&q), Err(ImageFileError::WrongType { .. })));
+        assert!(matches!(
+            read_gray_u8(&q),
+            Err(ImageFileError::WrongType { .. })
+        ));
         // Truncated file: a clear decode error naming it.
         let bytes = std::fs::read(&p).unwrap();
         let t = dir.path().join("truncated.png");
@@ -149,7 +206,10 @@ mod tests {
         // Empty image: refused, and nothing is left behind.
         let e = write_png_u8(&dir.path().join("empty.png"), &Gray::new(0, 3)).unwrap_err();
         assert!(matches!(e, ImageFileError::Empty { .. }));
-        let names: Vec<_> = std::fs::read_dir(dir.path()).unwrap().map(|e| e.unwrap().file_name()).collect();
+        let names: Vec<_> = std::fs::read_dir(dir.path())
+            .unwrap()
+            .map(|e| e.unwrap().file_name())
+            .collect();
         assert_eq!(names.len(), 3, "{names:?}");
         // An RGB file is refused as non-grey.
         let rgb = dir.path().join("rgb.png");

@@ -553,7 +553,13 @@ impl Scenario {
                 }
             }
         }
-        for (k, v) in self.cameras.tir_mounting.vis_from_tir_rotvec_deg.iter().enumerate() {
+        for (k, v) in self
+            .cameras
+            .tir_mounting
+            .vis_from_tir_rotvec_deg
+            .iter()
+            .enumerate()
+        {
             if !(v.is_finite() && v.abs() <= 180.0) {
                 return bad(
                     &format!("cameras.tir_mounting.vis_from_tir_rotvec_deg[{k}]"),
