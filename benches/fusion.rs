@@ -11,7 +11,7 @@
 use criterion::{Criterion, criterion_group, criterion_main};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use vistir::fusion::adf::{AdfParams, adf_into};
+use vistir::fusion::adf::{AdfParams, adf_into, anisodiff};
 use vistir::fusion::tsifsd::{TsifsdParams, tsifsd_into};
 use vistir::imgproc::GrayU8;
 
@@ -50,6 +50,13 @@ fn fusion(c: &mut Criterion) {
     group.bench_function("adf", |b| {
         b.iter(|| adf_into(&vis, &tir, &ap, &mut dst).expect("valid pair"))
     });
+    // The two diffusions alone (most of ADF's time): VIS is mostly flat black sky, TIR is
+    // smooth everywhere.
+    for (name, img) in [("anisodiff_vis", &vis), ("anisodiff_tir", &tir)] {
+        group.bench_function(name, |b| {
+            b.iter(|| anisodiff(img, ap.iterations, ap.delta_t, ap.kappa).expect("valid"))
+        });
+    }
     group.finish();
 }
 

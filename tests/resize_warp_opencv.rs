@@ -235,7 +235,8 @@ mod oracle {
             let n_bad = pairs().filter(|&p| diff(p) > U8_MAX_DIFF_LSB).count();
             let (x, y) = (i % ours.width(), i / ours.width());
             return Err(TestCaseError::fail(format!(
-                "{case:?}: {n_bad} pixels off by more than {U8_MAX_DIFF_LSB}; first at (x {x}, y {y}): \
+                "{case:?}: {n_bad} pixels off by more than {U8_MAX_DIFF_LSB}; \
+                 first at (x {x}, y {y}): \
                  vistir {}, OpenCV {}",
                 ours.data()[i],
                 theirs.data()[i],
@@ -264,7 +265,8 @@ mod oracle {
         if let Some(i) = pairs().position(|p| !(rel(p) <= F32_REL_TOL)) {
             let (x, y) = (i % ours.width(), i / ours.width());
             return Err(TestCaseError::fail(format!(
-                "{case:?}: {differing} pixels differ, max relative {max_rel:e} > {F32_REL_TOL:e}; first at \
+                "{case:?}: {differing} pixels differ, max relative {max_rel:e} > {F32_REL_TOL:e}; \
+                 first at \
                  (x {x}, y {y}): vistir {:?}, OpenCV {:?}",
                 ours.data()[i],
                 theirs.data()[i],
@@ -292,7 +294,8 @@ mod oracle {
     /// an exact integer factor, or an unrelated side; at most 1000.
     fn target_side(src: usize) -> impl Strategy<Value = usize> {
         prop_oneof![
-            3 => (0.1..4.0f64).prop_map(move |f| ((src as f64 * f).round() as usize).clamp(1, 1000)),
+            3 => (0.1..4.0f64)
+                .prop_map(move |f| ((src as f64 * f).round() as usize).clamp(1, 1000)),
             1 => prop_oneof![Just(2usize), Just(3), Just(4)].prop_map(move |k| (src * k).min(1000)),
             1 => prop_oneof![Just(2usize), Just(3), Just(4)].prop_map(move |k| (src / k).max(1)),
             1 => 1..=600usize,
@@ -509,20 +512,38 @@ mod oracle {
         ]
     }
 
+    /// A destination side: the source side, 1.25 times it (the TIR→VIS zoom) or unrelated.
+    fn dst_side(src: usize) -> impl Strategy<Value = usize> {
+        let zoomed = (src as f64 * 1.25).round() as usize;
+        prop_oneof![3 => Just(src), 1 => Just(zoomed), 1 => 1..=300usize]
+    }
+
     fn warp_case(max_side: usize) -> impl Strategy<Value = WarpCase> {
-        (side(max_side), side(max_side), family(), interpolation(), any::<u8>(), content(), any::<u64>()).prop_flat_map(
-            |(w, h, family, interpolation, border, kind, seed)| {
-                let dst_side = |s: usize| {
-                    prop_oneof![3 => Just(s), 1 => Just((s as f64 * 1.25).round() as usize), 1 => 1..=300usize]
-                };
-                (dst_side(w), dst_side(h)).prop_map(move |dst| {
-                    let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x4855);
-                    let m = homography(family, (w, h), &mut rng);
-                    let dst_from_src_rows = std::array::from_fn(|r| std::array::from_fn(|c| m[(r, c)]));
-                    WarpCase { src: (w, h), dst, family, interpolation, border, kind, seed, dst_from_src_rows }
-                })
-            },
-        )
+        let sizes = (side(max_side), side(max_side));
+        let rest = (
+            family(),
+            interpolation(),
+            any::<u8>(),
+            content(),
+            any::<u64>(),
+        );
+        (sizes, rest).prop_flat_map(|((w, h), (family, interpolation, border, kind, seed))| {
+            (dst_side(w), dst_side(h)).prop_map(move |dst| {
+                let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x4855);
+                let m = homography(family, (w, h), &mut rng);
+                let rows = std::array::from_fn(|r| std::array::from_fn(|c| m[(r, c)]));
+                WarpCase {
+                    src: (w, h),
+                    dst,
+                    family,
+                    interpolation,
+                    border,
+                    kind,
+                    seed,
+                    dst_from_src_rows: rows,
+                }
+            })
+        })
     }
 
     /// 600 random 8-bit cases (about 200 per interpolation), 1×1…300×300.

@@ -301,6 +301,16 @@ pub fn anisodiff(
     delta_t: f64,
     kappa: f64,
 ) -> Result<GrayF64, ImageError> {
+    anisodiff_at(src, iterations, delta_t, kappa, Level::detect())
+}
+
+fn anisodiff_at(
+    src: &GrayU8,
+    iterations: usize,
+    delta_t: f64,
+    kappa: f64,
+    level: Level,
+) -> Result<GrayF64, ImageError> {
     src.check_not_empty("anisodiff")?;
     if !(kappa > 0.0 && kappa.is_finite()) || !delta_t.is_finite() {
         return Err(ImageError::Invalid {
@@ -319,12 +329,7 @@ pub fn anisodiff(
             *d = f64::from(s);
         }
     }
-    let mut next = cur.clone();
-    let mut edges = EdgeRows::new(pw);
-    for _ in 0..iterations {
-        diffuse_once(&cur, &mut next, w, h, delta_t, kappa, &mut edges);
-        std::mem::swap(&mut cur, &mut next);
-    }
+    diffuse(&mut cur, w, h, iterations, delta_t, kappa, level);
     let mut out = GrayF64::new(w, h);
     for y in 0..h {
         out.row_mut(y)
@@ -360,56 +365,131 @@ impl EdgeRows {
     }
 }
 
-/// One explicit Perona–Malik step from `cur` into `next` (both padded, `(w+2)×(h+2)`).
-fn diffuse_once(
-    cur: &[f64],
-    next: &mut [f64],
-    w: usize,
-    h: usize,
-    dt: f64,
-    kappa: f64,
-    e: &mut EdgeRows,
-) {
-    #[cfg(target_arch = "x86_64")]
-    {
-        if std::arch::is_x86_feature_detected!("avx512f") {
-            // SAFETY: the CPU supports AVX-512F (checked just above).
-            return unsafe { diffuse_once_avx512(cur, next, w, h, dt, kappa, e) };
+/// Which instruction set runs the diffusion. All give the same bits (module doc).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Level {
+    /// Scalar, `mul_add` through the library's correctly rounded `fma` where the CPU has none.
+    Baseline,
+    /// 4 lanes (AVX2 + FMA).
+    Avx2,
+    /// 8 lanes (AVX-512F).
+    Avx512,
+}
+
+impl Level {
+    fn detect() -> Self {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::arch::is_x86_feature_detected!("avx512f")
+                && std::arch::is_x86_feature_detected!("fma")
+            {
+                return Level::Avx512;
+            }
+            if std::arch::is_x86_feature_detected!("avx2")
+                && std::arch::is_x86_feature_detected!("fma")
+            {
+                return Level::Avx2;
+            }
         }
-        if std::arch::is_x86_feature_detected!("avx2") {
-            // SAFETY: the CPU supports AVX2 (checked just above).
-            return unsafe { diffuse_once_avx2(cur, next, w, h, dt, kappa, e) };
+        Level::Baseline
+    }
+
+    /// This level if the CPU supports it, else the best one below.
+    #[cfg(test)]
+    fn at_most(self) -> Self {
+        let best = Self::detect();
+        let rank = |l: Level| l as u8;
+        if rank(self) <= rank(best) { self } else { best }
+    }
+}
+
+/// The per-call constants of the flux kernel.
+#[derive(Clone, Copy)]
+struct FluxConsts {
+    kappa: f64,
+    /// `RN(1/κ)`, for the Markstein quotient.
+    inv_kappa: f64,
+    /// `κ` is in the range where the Markstein quotient equals `∇/κ` (see [`Lanes`] users).
+    markstein: bool,
+    /// `1/(dd²)` for the diagonal edges.
+    diag: f64,
+}
+
+impl FluxConsts {
+    fn new(kappa: f64) -> Self {
+        Self {
+            kappa,
+            inv_kappa: 1.0 / kappa,
+            markstein: (2f64.powi(-200)..=2f64.powi(200)).contains(&kappa),
+            diag: diagonal_scale(),
         }
     }
-    diffuse_once_impl(cur, next, w, h, dt, kappa, e)
+}
+
+/// Runs `anisodiff2D` at the given level (the CPU must support it).
+fn diffuse(
+    cur: &mut Vec<f64>,
+    w: usize,
+    h: usize,
+    iterations: usize,
+    dt: f64,
+    kappa: f64,
+    level: Level,
+) {
+    let k = FluxConsts::new(kappa);
+    match level {
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: `Level::detect` (or `at_most`) found AVX-512F and FMA on this CPU.
+        Level::Avx512 => unsafe { diffuse_avx512(cur, w, h, iterations, dt, &k) },
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: `Level::detect` (or `at_most`) found AVX2 and FMA on this CPU.
+        Level::Avx2 => unsafe { diffuse_avx2(cur, w, h, iterations, dt, &k) },
+        _ => diffuse_impl::<f64>(cur, w, h, iterations, dt, &k),
+    }
 }
 
 #[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f")]
-fn diffuse_once_avx512(
-    cur: &[f64],
-    next: &mut [f64],
+#[target_feature(enable = "avx512f,fma")]
+fn diffuse_avx512(
+    cur: &mut Vec<f64>,
     w: usize,
     h: usize,
+    iterations: usize,
     dt: f64,
-    kappa: f64,
-    e: &mut EdgeRows,
+    k: &FluxConsts,
 ) {
-    diffuse_once_impl(cur, next, w, h, dt, kappa, e)
+    diffuse_impl::<lanes::F64x8>(cur, w, h, iterations, dt, k)
 }
 
 #[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-fn diffuse_once_avx2(
-    cur: &[f64],
-    next: &mut [f64],
+#[target_feature(enable = "avx2,fma")]
+fn diffuse_avx2(
+    cur: &mut Vec<f64>,
     w: usize,
     h: usize,
+    iterations: usize,
     dt: f64,
-    kappa: f64,
-    e: &mut EdgeRows,
+    k: &FluxConsts,
 ) {
-    diffuse_once_impl(cur, next, w, h, dt, kappa, e)
+    diffuse_impl::<lanes::F64x4>(cur, w, h, iterations, dt, k)
+}
+
+#[inline(always)]
+fn diffuse_impl<V: Lanes>(
+    cur: &mut Vec<f64>,
+    w: usize,
+    h: usize,
+    iterations: usize,
+    dt: f64,
+    k: &FluxConsts,
+) {
+    let pw = w + 2;
+    let mut next = cur.clone();
+    let mut edges = EdgeRows::new(pw);
+    for _ in 0..iterations {
+        diffuse_once::<V>(cur, &mut next, w, h, dt, k, &mut edges);
+        std::mem::swap(cur, &mut next);
+    }
 }
 
 /// The scale of the diagonal terms as the MATLAB writes it: `1/(dd^2)`, `dd = sqrt(2)`.
@@ -418,33 +498,27 @@ fn diagonal_scale() -> f64 {
     1.0 / (dd * dd)
 }
 
+/// One explicit Perona–Malik step from `cur` into `next` (both padded, `(w+2)×(h+2)`).
 #[inline(always)]
-fn diffuse_once_impl(
+fn diffuse_once<V: Lanes>(
     cur: &[f64],
     next: &mut [f64],
     w: usize,
     h: usize,
     dt: f64,
-    kappa: f64,
+    k: &FluxConsts,
     e: &mut EdgeRows,
 ) {
     let pw = w + 2;
-    let hd = diagonal_scale();
     let row = |r: usize| &cur[r * pw..(r + 1) * pw];
     // Edges between padded rows 0 and 1 (only their lower ends are pixels).
-    edge_rows_below(row(0), row(1), kappa, hd, e);
+    edge_rows_below::<V>(row(0), row(1), k, e);
     for r in 1..=h {
         std::mem::swap(&mut e.prev_v, &mut e.v);
         std::mem::swap(&mut e.prev_d, &mut e.d);
         std::mem::swap(&mut e.prev_a, &mut e.a);
-        edge_rows_below(row(r), row(r + 1), kappa, hd, e);
-        flux_row(
-            &row(r)[1..],
-            &row(r)[..pw - 1],
-            kappa,
-            1.0,
-            &mut e.hz[..pw - 1],
-        );
+        edge_rows_below::<V>(row(r), row(r + 1), k, e);
+        flux_row::<V, false>(&row(r)[1..], &row(r)[..pw - 1], k, &mut e.hz[..pw - 1]);
         // Pixel x of row r (padded column x + 1). Terms in MATLAB's order N S W E NE SE SW NW.
         let (t_n, t_s) = (&e.v[1..=w], &e.prev_v[1..=w]);
         let (t_w, t_e) = (&e.hz[1..=w], &e.hz[..w]);
@@ -462,79 +536,451 @@ fn diffuse_once_impl(
 /// Fluxes of the edges from padded row `up` to `down`: vertical, diagonal (↘) and
 /// anti-diagonal (↙), each as `h·c·∇` with `∇` = lower end − upper end.
 #[inline(always)]
-fn edge_rows_below(up: &[f64], down: &[f64], kappa: f64, hd: f64, e: &mut EdgeRows) {
+fn edge_rows_below<V: Lanes>(up: &[f64], down: &[f64], k: &FluxConsts, e: &mut EdgeRows) {
     let pw = up.len();
-    flux_row(down, up, kappa, 1.0, &mut e.v);
-    flux_row(&down[1..], &up[..pw - 1], kappa, hd, &mut e.d[..pw - 1]);
-    flux_row(&down[..pw - 1], &up[1..], kappa, hd, &mut e.a[..pw - 1]);
+    flux_row::<V, false>(down, up, k, &mut e.v);
+    flux_row::<V, true>(&down[1..], &up[..pw - 1], k, &mut e.d[..pw - 1]);
+    flux_row::<V, true>(&down[..pw - 1], &up[1..], k, &mut e.a[..pw - 1]);
 }
 
-/// `out[i] = (scale·exp(−((to[i] − from[i])/κ)²))·(to[i] − from[i])`, as the MATLAB evaluates
-/// `(1/(d^2))*c.*nabla`.
+/// `out[i] = (h·exp(−((to[i] − from[i])/κ)²))·(to[i] − from[i])`, as the MATLAB evaluates
+/// `(1/(d^2))*c.*nabla` (`h` = 1, and its multiply skipped, unless `DIAG`).
+///
+/// Per vector: an all-zero `∇` gives +0 (what the formula gives) without the exp. The quotient
+/// `∇/κ` is Markstein's `q₀ = ∇·RN(1/κ)`, `q = q₀ + (∇ − q₀κ)·RN(1/κ)` (FMA), which is the
+/// correctly rounded quotient whenever nothing over- or underflows; with `2⁻²⁰⁰ ≤ κ ≤ 2²⁰⁰`
+/// the only other cases are `|∇/κ| < 2⁻⁶⁰⁰`, where `q² = 0` either way, and `q² > 708` or NaN,
+/// which the lane fallback recomputes with a true division and the library exp.
 #[inline(always)]
-fn flux_row(to: &[f64], from: &[f64], kappa: f64, scale: f64, out: &mut [f64]) {
+fn flux_row<V: Lanes, const DIAG: bool>(to: &[f64], from: &[f64], k: &FluxConsts, out: &mut [f64]) {
     let n = out.len();
     let (to, from) = (&to[..n], &from[..n]);
-    let mut underflow = false;
-    for i in 0..n {
-        let g = to[i] - from[i];
-        let q = g / kappa;
-        let x = -(q * q);
-        underflow |= x < EXP_FAST_MIN;
-        out[i] = (scale * exp_fast(x)) * g;
-    }
-    if underflow {
-        // Rare (tiny κ): results below 2^-1022 need the library's subnormal handling.
-        for i in 0..n {
-            let g = to[i] - from[i];
-            let q = g / kappa;
-            let x = -(q * q);
-            if x < EXP_FAST_MIN {
-                out[i] = (scale * x.exp()) * g;
-            }
+    let main = n - n % V::N;
+    let (kv, iv, hv, lim) = (
+        V::splat(k.kappa),
+        V::splat(k.inv_kappa),
+        V::splat(k.diag),
+        V::splat(EXP_NEG_MAX),
+    );
+    let mut i = 0;
+    while i < main {
+        // SAFETY: i + V::N ≤ n, and all three slices have n elements.
+        let g = unsafe { V::load(to.as_ptr().add(i)).sub(V::load(from.as_ptr().add(i))) };
+        if g.all_pos_zero() {
+            // SAFETY: as above.
+            unsafe { V::splat(0.0).store(out.as_mut_ptr().add(i)) };
+            i += V::N;
+            continue;
         }
+        let q = if k.markstein {
+            let q0 = g.mul(iv);
+            q0.fnma(kv, g).fma(iv, q0)
+        } else {
+            g.div(kv)
+        };
+        let y = q.mul(q);
+        let c = exp_neg(y.min(lim));
+        let f = if DIAG { hv.mul(c) } else { c };
+        // SAFETY: as above.
+        unsafe { f.mul(g).store(out.as_mut_ptr().add(i)) };
+        let mut bad = y.not_le_mask(lim);
+        while bad != 0 {
+            let l = bad.trailing_zeros() as usize;
+            out[i + l] = flux_exact::<DIAG>(to[i + l] - from[i + l], k);
+            bad &= bad - 1;
+        }
+        i += V::N;
+    }
+    for i in main..n {
+        out[i] = flux_one::<DIAG>(to[i] - from[i], k);
     }
 }
 
-/// Lower end of [`exp_fast`]'s domain (its result stays a normal number).
-const EXP_FAST_MIN: f64 = -708.0;
-
-/// `exp(x)` for `EXP_FAST_MIN ≤ x ≤ 709`, branch-free so that loops over it vectorise; within
-/// about 1 ulp of the correctly rounded value. Cody–Waite reduction `x = k·ln2 + r`,
-/// `|r| ≤ ln2/2`; a degree-13 Taylor polynomial (truncation < 5e-18); `2^k` built in the
-/// exponent bits. Plain multiplies and adds only, so every CPU gives the same bits.
+/// One flux with the same arithmetic as a lane of [`flux_row`].
 #[inline(always)]
-fn exp_fast(x: f64) -> f64 {
-    const INV_LN2: f64 = std::f64::consts::LOG2_E;
-    const SHIFT: f64 = 6_755_399_441_055_744.0; // 1.5·2^52: adding it rounds to an integer
-    const LN2_HI: f64 = 6.931_471_803_691_238_2e-1; // 32 significant bits: k·LN2_HI is exact
-    const LN2_LO: f64 = 1.908_214_929_270_587_7e-10;
-    const C: [f64; 12] = [
-        1.0 / 2.0,
-        1.0 / 6.0,
-        1.0 / 24.0,
-        1.0 / 120.0,
-        1.0 / 720.0,
-        1.0 / 5040.0,
-        1.0 / 40320.0,
-        1.0 / 362_880.0,
-        1.0 / 3_628_800.0,
-        1.0 / 39_916_800.0,
-        1.0 / 479_001_600.0,
-        1.0 / 6_227_020_800.0,
-    ];
-    let x = x.max(EXP_FAST_MIN);
-    let shifted = x * INV_LN2 + SHIFT;
-    let k_bits = shifted.to_bits(); // low bits: k in two's complement
-    let k = shifted - SHIFT;
-    let r = (x - k * LN2_HI) - k * LN2_LO;
-    let mut p = C[11];
-    for &c in C[..11].iter().rev() {
-        p = p * r + c;
+fn flux_one<const DIAG: bool>(g: f64, k: &FluxConsts) -> f64 {
+    if g.to_bits() == 0 {
+        return 0.0;
     }
-    let p = 1.0 + r * (1.0 + r * p);
-    let scale = f64::from_bits((k_bits << 52).wrapping_add(1023u64 << 52));
-    p * scale
+    let q = if k.markstein {
+        let q0 = g * k.inv_kappa;
+        q0.fnma(k.kappa, g).fma(k.inv_kappa, q0)
+    } else {
+        g / k.kappa
+    };
+    let y = q * q;
+    if !(y <= EXP_NEG_MAX) {
+        return flux_exact::<DIAG>(g, k);
+    }
+    let c = exp_neg(y);
+    let f = if DIAG { k.diag * c } else { c };
+    f * g
+}
+
+/// The rare lanes: `∇/κ` by division and the library's exp (which handles subnormal results).
+#[cold]
+fn flux_exact<const DIAG: bool>(g: f64, k: &FluxConsts) -> f64 {
+    let q = g / k.kappa;
+    let x = -(q * q);
+    let c = if x < -EXP_NEG_MAX {
+        x.exp()
+    } else {
+        exp_neg(-x)
+    };
+    let f = if DIAG { k.diag * c } else { c };
+    f * g
+}
+
+/// Upper end of [`exp_neg`]'s domain (its result stays a normal number).
+const EXP_NEG_MAX: f64 = 708.0;
+
+/// `exp(−y)` for `0 ≤ y ≤ 708`, branch-free and lane-wise so that every [`Lanes`] width gives
+/// the same bits; within 1 ulp of the library exp (tests). Reduction `−y = (16m + j)·ln2/16 + r`,
+/// `|r| ≤ ln2/32` (FMA, two-part ln2/16), `exp(r) − 1` as a degree-7 Taylor polynomial
+/// (truncation 1e-18), `2^(j/16)` from a two-part table, `2^m` added to the exponent bits.
+#[inline(always)]
+fn exp_neg<V: Lanes>(y: V) -> V {
+    const SHIFT: f64 = 6_755_399_441_055_744.0; // 1.5·2^52: adding it rounds to an integer
+    const INV_L: f64 = 23.083120654223414; // 16/ln2
+    const L_HI: f64 = 0.04332169878499658; // ln2/16
+    const L_LO: f64 = 1.4494042586539372e-18;
+    // t = SHIFT + k with k = round(−y·16/ln2); its low mantissa bits are k in two's complement.
+    let t = y.fnma(V::splat(INV_L), V::splat(SHIFT));
+    let kf = t.sub(V::splat(SHIFT));
+    // rn = −r = y + k·ln2/16.
+    let rn = kf.fma(V::splat(L_LO), kf.fma(V::splat(L_HI), y));
+    // exp(r) − 1 = r + r²·(1/2 + r/6 + …) with r = −rn.
+    let mut p = rn.fma(V::splat(-1.0 / 5040.0), V::splat(1.0 / 720.0));
+    p = rn.fma(p, V::splat(-1.0 / 120.0));
+    p = rn.fma(p, V::splat(1.0 / 24.0));
+    p = rn.fma(p, V::splat(-1.0 / 6.0));
+    p = rn.fma(p, V::splat(0.5));
+    let em1 = rn.mul(rn).fms(p, rn);
+    let (hi, lo) = (t.lookup(&EXP2_HI), t.lookup(&EXP2_LO));
+    hi.add(hi.fma(em1, lo)).add_exponent(t)
+}
+
+/// `RN(2^(j/16))` and `RN(2^(j/16) − RN(2^(j/16)))`, j = 0..16 (computed with 60 digits).
+const EXP2_HI: [f64; 16] = [
+    1.0,
+    1.0442737824274138,
+    1.0905077326652577,
+    1.1387886347566916,
+    1.189207115002721,
+    1.241857812073484,
+    1.2968395546510096,
+    1.3542555469368927,
+    1.4142135623730951,
+    1.4768261459394993,
+    1.5422108254079407,
+    1.6104903319492543,
+    1.681792830507429,
+    1.7562521603732995,
+    1.8340080864093424,
+    1.9152065613971474,
+];
+const EXP2_LO: [f64; 16] = [
+    0.0,
+    8.551889705537965e-17,
+    -3.046782079812471e-17,
+    8.912812676025408e-17,
+    3.982015231465646e-17,
+    4.658027591836937e-17,
+    2.5382502794888315e-17,
+    7.70094837980299e-17,
+    -9.667293313452913e-17,
+    -3.483994556892796e-17,
+    7.949834809697621e-17,
+    2.4707192569797888e-17,
+    8.199010020581497e-17,
+    2.960140695448873e-17,
+    3.283107224245627e-17,
+    -1.0619946056195963e-16,
+];
+
+/// `exp(x)` for `−708 ≤ x ≤ 0` with [`exp_neg`]'s arithmetic.
+#[cfg(test)]
+fn exp_fast(x: f64) -> f64 {
+    exp_neg(-x)
+}
+
+/// The lane-wise operations of the diffusion kernels, each one IEEE operation per lane (no
+/// contraction, explicit FMA), so every width computes the same bits.
+trait Lanes: Copy {
+    const N: usize;
+    /// # Safety
+    /// `p` must be valid for reading `N` values.
+    unsafe fn load(p: *const f64) -> Self;
+    /// # Safety
+    /// `p` must be valid for writing `N` values.
+    unsafe fn store(self, p: *mut f64);
+    fn splat(x: f64) -> Self;
+    fn add(self, b: Self) -> Self;
+    fn sub(self, b: Self) -> Self;
+    fn mul(self, b: Self) -> Self;
+    fn div(self, b: Self) -> Self;
+    /// `self·b + c`, one rounding.
+    fn fma(self, b: Self, c: Self) -> Self;
+    /// `c − self·b`, one rounding.
+    fn fnma(self, b: Self, c: Self) -> Self;
+    /// `self·b − c`, one rounding.
+    fn fms(self, b: Self, c: Self) -> Self;
+    /// `self < b ? self : b` (so `b` for a NaN `self`).
+    fn min(self, b: Self) -> Self;
+    /// `table[bits & 15]` per lane.
+    fn lookup(self, table: &[f64; 16]) -> Self;
+    /// Adds `⌊k/16⌋` to the exponent, `k` being the low mantissa bits of `t` (see [`exp_neg`]).
+    fn add_exponent(self, t: Self) -> Self;
+    /// Every lane is +0.
+    fn all_pos_zero(self) -> bool;
+    /// Bit `i` set where `!(selfᵢ ≤ limᵢ)`.
+    fn not_le_mask(self, lim: Self) -> u32;
+}
+
+const EXPONENT_MASK: u64 = 0xFFF0_0000_0000_0000;
+
+impl Lanes for f64 {
+    const N: usize = 1;
+    unsafe fn load(p: *const f64) -> Self {
+        // SAFETY: the caller's contract.
+        unsafe { *p }
+    }
+    unsafe fn store(self, p: *mut f64) {
+        // SAFETY: the caller's contract.
+        unsafe { *p = self }
+    }
+    #[inline(always)]
+    fn splat(x: f64) -> Self {
+        x
+    }
+    #[inline(always)]
+    fn add(self, b: Self) -> Self {
+        self + b
+    }
+    #[inline(always)]
+    fn sub(self, b: Self) -> Self {
+        self - b
+    }
+    #[inline(always)]
+    fn mul(self, b: Self) -> Self {
+        self * b
+    }
+    #[inline(always)]
+    fn div(self, b: Self) -> Self {
+        self / b
+    }
+    #[inline(always)]
+    fn fma(self, b: Self, c: Self) -> Self {
+        self.mul_add(b, c)
+    }
+    #[inline(always)]
+    fn fnma(self, b: Self, c: Self) -> Self {
+        (-self).mul_add(b, c)
+    }
+    #[inline(always)]
+    fn fms(self, b: Self, c: Self) -> Self {
+        self.mul_add(b, -c)
+    }
+    #[inline(always)]
+    fn min(self, b: Self) -> Self {
+        if self < b { self } else { b }
+    }
+    #[inline(always)]
+    fn lookup(self, table: &[f64; 16]) -> Self {
+        table[(self.to_bits() & 15) as usize]
+    }
+    #[inline(always)]
+    fn add_exponent(self, t: Self) -> Self {
+        f64::from_bits(
+            self.to_bits()
+                .wrapping_add((t.to_bits() << 48) & EXPONENT_MASK),
+        )
+    }
+    #[inline(always)]
+    fn all_pos_zero(self) -> bool {
+        self.to_bits() == 0
+    }
+    #[inline(always)]
+    fn not_le_mask(self, lim: Self) -> u32 {
+        u32::from(!(self <= lim))
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+mod lanes {
+    //! The x86-64 vector widths. Only used inside functions compiled with the features they
+    //! need (`avx512f,fma` and `avx2,fma`), into which everything here is inlined.
+    #![allow(unsafe_op_in_unsafe_fn)]
+    use super::{EXPONENT_MASK, Lanes};
+    use std::arch::x86_64::*;
+
+    #[derive(Clone, Copy)]
+    pub(super) struct F64x8(__m512d);
+    #[derive(Clone, Copy)]
+    pub(super) struct F64x4(__m256d);
+
+    // SAFETY (all methods): only called from `#[target_feature(enable = "avx512f,fma")]`
+    // functions, which the dispatcher enters only when the CPU has those features.
+    impl Lanes for F64x8 {
+        const N: usize = 8;
+        #[inline(always)]
+        unsafe fn load(p: *const f64) -> Self {
+            Self(_mm512_loadu_pd(p))
+        }
+        #[inline(always)]
+        unsafe fn store(self, p: *mut f64) {
+            _mm512_storeu_pd(p, self.0)
+        }
+        #[inline(always)]
+        fn splat(x: f64) -> Self {
+            unsafe { Self(_mm512_set1_pd(x)) }
+        }
+        #[inline(always)]
+        fn add(self, b: Self) -> Self {
+            unsafe { Self(_mm512_add_pd(self.0, b.0)) }
+        }
+        #[inline(always)]
+        fn sub(self, b: Self) -> Self {
+            unsafe { Self(_mm512_sub_pd(self.0, b.0)) }
+        }
+        #[inline(always)]
+        fn mul(self, b: Self) -> Self {
+            unsafe { Self(_mm512_mul_pd(self.0, b.0)) }
+        }
+        #[inline(always)]
+        fn div(self, b: Self) -> Self {
+            unsafe { Self(_mm512_div_pd(self.0, b.0)) }
+        }
+        #[inline(always)]
+        fn fma(self, b: Self, c: Self) -> Self {
+            unsafe { Self(_mm512_fmadd_pd(self.0, b.0, c.0)) }
+        }
+        #[inline(always)]
+        fn fnma(self, b: Self, c: Self) -> Self {
+            unsafe { Self(_mm512_fnmadd_pd(self.0, b.0, c.0)) }
+        }
+        #[inline(always)]
+        fn fms(self, b: Self, c: Self) -> Self {
+            unsafe { Self(_mm512_fmsub_pd(self.0, b.0, c.0)) }
+        }
+        #[inline(always)]
+        fn min(self, b: Self) -> Self {
+            unsafe { Self(_mm512_min_pd(self.0, b.0)) }
+        }
+        #[inline(always)]
+        fn lookup(self, table: &[f64; 16]) -> Self {
+            unsafe {
+                let lo = _mm512_loadu_pd(table.as_ptr());
+                let hi = _mm512_loadu_pd(table.as_ptr().add(8));
+                Self(_mm512_permutex2var_pd(lo, _mm512_castpd_si512(self.0), hi))
+            }
+        }
+        #[inline(always)]
+        fn add_exponent(self, t: Self) -> Self {
+            unsafe {
+                let e = _mm512_and_si512(
+                    _mm512_slli_epi64::<48>(_mm512_castpd_si512(t.0)),
+                    _mm512_set1_epi64(EXPONENT_MASK as i64),
+                );
+                Self(_mm512_castsi512_pd(_mm512_add_epi64(
+                    _mm512_castpd_si512(self.0),
+                    e,
+                )))
+            }
+        }
+        #[inline(always)]
+        fn all_pos_zero(self) -> bool {
+            unsafe {
+                let b = _mm512_castpd_si512(self.0);
+                _mm512_test_epi64_mask(b, b) == 0
+            }
+        }
+        #[inline(always)]
+        fn not_le_mask(self, lim: Self) -> u32 {
+            unsafe { u32::from(_mm512_cmp_pd_mask::<_CMP_NLE_UQ>(self.0, lim.0)) }
+        }
+    }
+
+    // SAFETY (all methods): only called from `#[target_feature(enable = "avx2,fma")]`
+    // functions, which the dispatcher enters only when the CPU has those features.
+    impl Lanes for F64x4 {
+        const N: usize = 4;
+        #[inline(always)]
+        unsafe fn load(p: *const f64) -> Self {
+            Self(_mm256_loadu_pd(p))
+        }
+        #[inline(always)]
+        unsafe fn store(self, p: *mut f64) {
+            _mm256_storeu_pd(p, self.0)
+        }
+        #[inline(always)]
+        fn splat(x: f64) -> Self {
+            unsafe { Self(_mm256_set1_pd(x)) }
+        }
+        #[inline(always)]
+        fn add(self, b: Self) -> Self {
+            unsafe { Self(_mm256_add_pd(self.0, b.0)) }
+        }
+        #[inline(always)]
+        fn sub(self, b: Self) -> Self {
+            unsafe { Self(_mm256_sub_pd(self.0, b.0)) }
+        }
+        #[inline(always)]
+        fn mul(self, b: Self) -> Self {
+            unsafe { Self(_mm256_mul_pd(self.0, b.0)) }
+        }
+        #[inline(always)]
+        fn div(self, b: Self) -> Self {
+            unsafe { Self(_mm256_div_pd(self.0, b.0)) }
+        }
+        #[inline(always)]
+        fn fma(self, b: Self, c: Self) -> Self {
+            unsafe { Self(_mm256_fmadd_pd(self.0, b.0, c.0)) }
+        }
+        #[inline(always)]
+        fn fnma(self, b: Self, c: Self) -> Self {
+            unsafe { Self(_mm256_fnmadd_pd(self.0, b.0, c.0)) }
+        }
+        #[inline(always)]
+        fn fms(self, b: Self, c: Self) -> Self {
+            unsafe { Self(_mm256_fmsub_pd(self.0, b.0, c.0)) }
+        }
+        #[inline(always)]
+        fn min(self, b: Self) -> Self {
+            unsafe { Self(_mm256_min_pd(self.0, b.0)) }
+        }
+        #[inline(always)]
+        fn lookup(self, table: &[f64; 16]) -> Self {
+            unsafe {
+                let idx = _mm256_and_si256(_mm256_castpd_si256(self.0), _mm256_set1_epi64x(15));
+                Self(_mm256_i64gather_pd::<8>(table.as_ptr(), idx))
+            }
+        }
+        #[inline(always)]
+        fn add_exponent(self, t: Self) -> Self {
+            unsafe {
+                let e = _mm256_and_si256(
+                    _mm256_slli_epi64::<48>(_mm256_castpd_si256(t.0)),
+                    _mm256_set1_epi64x(EXPONENT_MASK as i64),
+                );
+                Self(_mm256_castsi256_pd(_mm256_add_epi64(
+                    _mm256_castpd_si256(self.0),
+                    e,
+                )))
+            }
+        }
+        #[inline(always)]
+        fn all_pos_zero(self) -> bool {
+            unsafe {
+                let b = _mm256_castpd_si256(self.0);
+                _mm256_testz_si256(b, b) != 0
+            }
+        }
+        #[inline(always)]
+        fn not_le_mask(self, lim: Self) -> u32 {
+            unsafe { _mm256_movemask_pd(_mm256_cmp_pd::<_CMP_NLE_UQ>(self.0, lim.0)) as u32 }
+        }
+    }
 }
 
 #[cfg(test)]
@@ -551,13 +997,59 @@ mod tests {
             let x = if i < 1000 {
                 -(i as f64) * 0.7
             } else {
-                rng.random_range(EXP_FAST_MIN..0.0)
+                rng.random_range(-EXP_NEG_MAX..0.0)
             };
             let (a, b) = (exp_fast(x), x.exp());
             worst = worst.max(a.to_bits().abs_diff(b.to_bits()));
         }
         assert!(worst <= 1, "worst {worst} ulp against the library exp");
         assert_eq!(exp_fast(0.0), 1.0);
+    }
+
+    #[test]
+    fn every_simd_level_gives_the_same_bits() {
+        let mut rng = ChaCha8Rng::seed_from_u64(8);
+        // Noise, flat regions (the all-zero-∇ shortcut) and odd widths (vector tails).
+        let imgs = [
+            GrayU8::from_fn(37, 23, |_, _| rng.random()),
+            GrayU8::from_fn(64, 9, |x, y| if x < 20 { 0 } else { (x * 7 + y * 3) as u8 }),
+            GrayU8::filled(5, 4, 90),
+        ];
+        let params = [
+            (10, 0.15, 30.0),
+            (3, 0.1, 10.0),
+            (2, 0.15, 1e-3),
+            (2, 0.15, 1e-70),
+        ];
+        for img in &imgs {
+            for &(it, dt, kappa) in &params {
+                let levels = [Level::Baseline, Level::Avx2, Level::Avx512];
+                let outs: Vec<Vec<u64>> = levels
+                    .iter()
+                    .map(|&l| {
+                        let a = anisodiff_at(img, it, dt, kappa, l.at_most()).unwrap();
+                        a.data().iter().map(|v| v.to_bits()).collect()
+                    })
+                    .collect();
+                assert_eq!(outs[0], outs[1], "κ {kappa}: baseline vs AVX2");
+                assert_eq!(outs[0], outs[2], "κ {kappa}: baseline vs AVX-512");
+            }
+        }
+    }
+
+    #[test]
+    fn markstein_quotient_is_the_division() {
+        let mut rng = ChaCha8Rng::seed_from_u64(9);
+        for kappa in [30.0, 10.0, 1.0 / 3.0, 7.123, 1e-3, 2e5] {
+            let k = FluxConsts::new(kappa);
+            assert!(k.markstein);
+            for _ in 0..100_000 {
+                let g: f64 = rng.random_range(-300.0..300.0);
+                let q0 = g * k.inv_kappa;
+                let q = q0.fnma(k.kappa, g).fma(k.inv_kappa, q0);
+                assert_eq!(q.to_bits(), (g / kappa).to_bits(), "{g} / {kappa}");
+            }
+        }
     }
 
     #[test]

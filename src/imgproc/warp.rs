@@ -43,7 +43,7 @@
 //! homographies near the identity, scale + shift (TIR→VIS-like), mild perspective, integer and
 //! half-pixel shifts (every coordinate on a table tie) and horizons crossing the image (map
 //! coordinates at OpenCV's `i32` clamp), plus 150 `f32` cases and the bench's 1024² case:
-//! bit-exact, 0 differing pixels out of ≈ 8.5 M (`u8`) and ≈ 1 M (`f32`).
+//! bit-exact, 0 differing pixels out of ≈ 10 M (`u8`) and ≈ 1 M (`f32`).
 
 use std::sync::LazyLock;
 
