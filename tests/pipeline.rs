@@ -81,3 +81,51 @@ fn a_frame_pair_becomes_four_registered_streams() {
     // A VIS frame of the wrong size is refused.
     assert!(preprocess_pair(&tir, &tir, &reg, &params).is_err());
 }
+
+/// Regression snapshot of the four streams of the synthetic pair (vistir's own frozen output,
+/// `golden/regression/pipeline/`): bit-exact. Refresh on purpose with `UPDATE_GOLDEN=1` and
+/// review the images. Golden fusions of rendered frames join these once rendering exists.
+#[test]
+fn synthetic_pair_matches_its_golden_streams() {
+    let s = Scenario::builtin("15m-range").unwrap();
+    let (kv, kt) = (s.cameras.vis.intrinsics(), s.cameras.tir.intrinsics());
+    let vis = render(&kv, &Matrix3::identity(), 1.0);
+    let tir = render(&kt, &s.cameras.tir_mounting.vis_from_tir(), 0.4);
+    let reg = Registration {
+        vis_width: 1024,
+        vis_height: 1024,
+        vis_from_tir: s.cameras.vis_from_tir_homography(),
+    };
+    let out = preprocess_pair(&vis, &tir, &reg, &PreprocessParams::default()).unwrap();
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("golden/regression/pipeline");
+    let update = std::env::var("UPDATE_GOLDEN").is_ok_and(|v| v == "1");
+    for (name, img) in [
+        ("vis", &out.vis),
+        ("tir", &out.tir),
+        ("tsifsd", &out.tsifsd),
+        ("adf", &out.adf),
+    ] {
+        let path = dir.join(format!("synthetic_15m-range_{name}.png"));
+        if update {
+            std::fs::create_dir_all(&dir).unwrap();
+            vistir::io::image::write_png_u8(&path, img).unwrap();
+            continue;
+        }
+        let golden = vistir::io::image::read_gray_u8(&path).unwrap_or_else(|e| {
+            panic!("{e} (make it with UPDATE_GOLDEN=1 cargo test --test pipeline)")
+        });
+        let differing = golden
+            .data()
+            .iter()
+            .zip(img.data())
+            .filter(|(a, b)| a != b)
+            .count();
+        assert_eq!(golden.size(), img.size(), "{name}");
+        assert_eq!(
+            differing,
+            0,
+            "{name}: {differing} pixels differ from {}",
+            path.display()
+        );
+    }
+}

@@ -51,8 +51,9 @@
 //! `np.linalg.eigh`. vistir uses the same operations in the same order for every neighbour
 //! difference, product and sum. It differs in three places, all at rounding level:
 //!
-//! * `exp`: vistir's own branch-free exp (below, ≤ 1 ulp in the tests), shared by all CPUs,
-//!   with no FMA. NumPy on an AVX-512 machine uses its own SIMD `exp`, which differs from glibc's
+//! * `exp`: vistir's own branch-free exp (below, ≤ 1 ulp in the tests), shared by all CPUs:
+//!   a 16-entry `2^(j/16)` table and a degree-7 polynomial with explicit FMA (the baseline
+//!   build uses the library's correctly rounded `fma`, so it gives the same bits, slowly). NumPy on an AVX-512 machine uses its own SIMD `exp`, which differs from glibc's
 //!   in about 23 % of these arguments (measured on the test machine). So the oracle's
 //!   intermediate bits are not portable either.
 //! * the covariance sums (row-wise partial sums here; pairwise mean and BLAS dot in NumPy);
@@ -68,8 +69,13 @@
 //!
 //! Each edge's conductance is computed once and shared by its two pixels. `(−∇/κ)² = (∇/κ)²`
 //! exactly, so the other pixel's term is the exact negation. That leaves 4 exp per pixel and
-//! iteration instead of 8. The loops run over rows of contiguous slices and are compiled for
-//! AVX-512F, AVX2 or the baseline, chosen at run time. All three variants give the same bits.
+//! iteration instead of 8. A vector of edges whose `∇` are all +0 (flat sky) skips the exp: the
+//! formula gives +0 there anyway. `∇/κ` is the exact quotient, computed without a division
+//! (Markstein, see `flux_row`). Rows are processed in chunks of 128 edges so that a chunk's
+//! edge terms are summed while still in L1. The kernels are written once over a lane type
+//! (`Lanes`: one IEEE operation per lane, no contraction) and compiled for AVX-512F+FMA,
+//! AVX2+FMA or the baseline, chosen at run time; `every_simd_level_gives_the_same_bits` checks
+//! that all three give the same bits.
 
 pub use super::tsifsd::FusionMode;
 use super::tsifsd::{check_pair, matlab_uint8};
@@ -183,17 +189,18 @@ fn details(src: &GrayU8, base: &GrayF64) -> Vec<f64> {
 fn covariance(d1: &[f64], d2: &[f64]) -> [f64; 3] {
     const BLOCK: usize = 1024;
     let n = d1.len() as f64;
-    let blocked = |f: &dyn Fn(usize) -> f64| -> f64 {
-        (0..d1.len())
+    fn blocked(n: usize, f: impl Fn(usize) -> f64) -> f64 {
+        (0..n)
             .step_by(BLOCK)
-            .map(|s| (s..(s + BLOCK).min(d1.len())).map(f).sum::<f64>())
+            .map(|s| (s..(s + BLOCK).min(n)).map(&f).sum::<f64>())
             .sum()
-    };
-    let m1 = blocked(&|k| d1[k]) / n;
-    let m2 = blocked(&|k| d2[k]) / n;
-    let c11 = blocked(&|k| (d1[k] - m1) * (d1[k] - m1)) / (n - 1.0);
-    let c12 = blocked(&|k| (d1[k] - m1) * (d2[k] - m2)) / (n - 1.0);
-    let c22 = blocked(&|k| (d2[k] - m2) * (d2[k] - m2)) / (n - 1.0);
+    }
+    let len = d1.len();
+    let m1 = blocked(len, |k| d1[k]) / n;
+    let m2 = blocked(len, |k| d2[k]) / n;
+    let c11 = blocked(len, |k| (d1[k] - m1) * (d1[k] - m1)) / (n - 1.0);
+    let c12 = blocked(len, |k| (d1[k] - m1) * (d2[k] - m2)) / (n - 1.0);
+    let c22 = blocked(len, |k| (d2[k] - m2) * (d2[k] - m2)) / (n - 1.0);
     [c11, c12, c22]
 }
 
@@ -512,35 +519,54 @@ fn diffuse_once<V: Lanes>(
     let pw = w + 2;
     let row = |r: usize| &cur[r * pw..(r + 1) * pw];
     // Edges between padded rows 0 and 1 (only their lower ends are pixels).
-    edge_rows_below::<V>(row(0), row(1), k, e);
+    edge_rows_below::<V>(row(0), row(1), 0, pw - 1, k, e);
     for r in 1..=h {
         std::mem::swap(&mut e.prev_v, &mut e.v);
         std::mem::swap(&mut e.prev_d, &mut e.d);
         std::mem::swap(&mut e.prev_a, &mut e.a);
-        edge_rows_below::<V>(row(r), row(r + 1), k, e);
-        flux_row::<V, false>(&row(r)[1..], &row(r)[..pw - 1], k, &mut e.hz[..pw - 1]);
-        // Pixel x of row r (padded column x + 1). Terms in MATLAB's order N S W E NE SE SW NW.
-        let (t_n, t_s) = (&e.v[1..=w], &e.prev_v[1..=w]);
-        let (t_w, t_e) = (&e.hz[1..=w], &e.hz[..w]);
-        let (t_ne, t_se) = (&e.a[..w], &e.prev_d[..w]);
-        let (t_sw, t_nw) = (&e.prev_a[1..=w], &e.d[1..=w]);
-        let old = &row(r)[1..=w];
-        let out = &mut next[r * pw + 1..][..w];
-        for x in 0..w {
-            let sum = t_n[x] - t_s[x] + t_w[x] - t_e[x] + t_ne[x] - t_se[x] - t_sw[x] + t_nw[x];
-            out[x] = old[x] + dt * sum;
+        let (up, down) = (row(r), row(r + 1));
+        // Chunks of pixels x0..x1, small enough that their edges stay in L1 until summed.
+        // They need the edges at padded indices x0..=x1; neighbouring chunks share one, which
+        // both compute with the same bits.
+        let mut x0 = 0;
+        while x0 < w {
+            let x1 = (x0 + CHUNK - 1).min(w);
+            edge_rows_below::<V>(up, down, x0, x1 + 1, k, e);
+            flux_row::<V, false>(&up[x0 + 1..], &up[x0..], k, &mut e.hz[x0..=x1]);
+            // Pixel x of row r (padded column x + 1). Terms in MATLAB's order N S W E NE SE
+            // SW NW.
+            let (t_n, t_s) = (&e.v[x0 + 1..=x1], &e.prev_v[x0 + 1..=x1]);
+            let (t_w, t_e) = (&e.hz[x0 + 1..=x1], &e.hz[x0..x1]);
+            let (t_ne, t_se) = (&e.a[x0..x1], &e.prev_d[x0..x1]);
+            let (t_sw, t_nw) = (&e.prev_a[x0 + 1..=x1], &e.d[x0 + 1..=x1]);
+            let old = &up[x0 + 1..=x1];
+            let out = &mut next[r * pw + 1 + x0..][..x1 - x0];
+            for x in 0..x1 - x0 {
+                let sum = t_n[x] - t_s[x] + t_w[x] - t_e[x] + t_ne[x] - t_se[x] - t_sw[x] + t_nw[x];
+                out[x] = old[x] + dt * sum;
+            }
+            x0 = x1;
         }
     }
 }
 
+/// Edge indices per chunk of [`diffuse_once`] (a multiple of every lane count).
+const CHUNK: usize = 128;
+
 /// Fluxes of the edges from padded row `up` to `down`: vertical, diagonal (↘) and
 /// anti-diagonal (↙), each as `h·c·∇` with `∇` = lower end − upper end.
 #[inline(always)]
-fn edge_rows_below<V: Lanes>(up: &[f64], down: &[f64], k: &FluxConsts, e: &mut EdgeRows) {
-    let pw = up.len();
-    flux_row::<V, false>(down, up, k, &mut e.v);
-    flux_row::<V, true>(&down[1..], &up[..pw - 1], k, &mut e.d[..pw - 1]);
-    flux_row::<V, true>(&down[..pw - 1], &up[1..], k, &mut e.a[..pw - 1]);
+fn edge_rows_below<V: Lanes>(
+    up: &[f64],
+    down: &[f64],
+    i0: usize,
+    i1: usize,
+    k: &FluxConsts,
+    e: &mut EdgeRows,
+) {
+    flux_row::<V, false>(&down[i0..], &up[i0..], k, &mut e.v[i0..i1]);
+    flux_row::<V, true>(&down[i0 + 1..], &up[i0..], k, &mut e.d[i0..i1]);
+    flux_row::<V, true>(&down[i0..], &up[i0 + 1..], k, &mut e.a[i0..i1]);
 }
 
 /// `out[i] = (h·exp(−((to[i] − from[i])/κ)²))·(to[i] − from[i])`, as the MATLAB evaluates

@@ -147,28 +147,23 @@ pub fn register_tir(
     if (tw, th) == (reg.vis_width, reg.vis_height) && reg.vis_from_tir == Matrix3::identity() {
         return Ok(tir.clone());
     }
-    let stage = upscale_stage(tw, th, reg.vis_width, reg.vis_height);
-    let up = match interpolation {
-        Interpolation::Nearest => tir.clone(),
-        _ => resize_cubic_u8(tir, stage.width, stage.height)?,
-    };
-    let (padded, padded_from_tir) = if interpolation == Interpolation::Nearest {
+    let (w, h) = (reg.vis_width, reg.vis_height);
+    if interpolation == Interpolation::Nearest {
         // Masks: one nearest-neighbour warp straight from the raw grid, no bicubic ringing.
-        (up, Matrix3::identity())
-    } else {
-        (
-            pad(&up, reg.vis_width, reg.vis_height, stage.left, stage.top, 0)?,
-            stage.padded_from_tir,
-        )
-    };
-    let tir_from_padded = padded_from_tir
+        return warp_perspective_u8(tir, &reg.vis_from_tir, w, h, Interpolation::Nearest, 0);
+    }
+    let stage = upscale_stage(tw, th, w, h);
+    let up = resize_cubic_u8(tir, stage.width, stage.height)?;
+    let padded = pad(&up, w, h, stage.left, stage.top, 0)?;
+    let tir_from_padded = stage
+        .padded_from_tir
         .try_inverse()
         .expect("a positive scale is invertible");
     warp_perspective_u8(
         &padded,
         &(reg.vis_from_tir * tir_from_padded),
-        reg.vis_width,
-        reg.vis_height,
+        w,
+        h,
         interpolation,
         0,
     )

@@ -116,25 +116,53 @@ pub fn tsifsd_into(
     if dst.size() != (w, h) {
         *dst = GrayU8::new(w, h);
     }
-    let mut base = [
-        BoxMean::new(vis, params.mean_size),
-        BoxMean::new(tir, params.mean_size),
-    ];
+    let equal_weights_when_flat = params.mode == FusionMode::Vistir;
+    let (m, n) = (params.median_size, params.mean_size);
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU supports AVX2 (checked just above).
+        unsafe { fuse_avx2(vis, tir, m, n, equal_weights_when_flat, dst) };
+        return Ok(());
+    }
+    fuse(vis, tir, m, n, equal_weights_when_flat, dst);
+    Ok(())
+}
+
+/// [`fuse`] compiled for AVX2. Only plain IEEE operations (no FMA), so the bits are the
+/// baseline's.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn fuse_avx2(vis: &GrayU8, tir: &GrayU8, m: usize, n: usize, flat_half: bool, dst: &mut GrayU8) {
+    fuse(vis, tir, m, n, flat_half, dst)
+}
+
+/// Steps 1–5 of the module doc, streamed row by row into `dst` (already sized).
+#[inline(always)]
+fn fuse(
+    vis: &GrayU8,
+    tir: &GrayU8,
+    median_size: usize,
+    mean_size: usize,
+    equal_weights_when_flat: bool,
+    dst: &mut GrayU8,
+) {
+    let (w, h) = vis.size();
+    let mut base = [BoxMean::new(vis, mean_size), BoxMean::new(tir, mean_size)];
     let mut med = [vec![0u8; w], vec![0u8; w]];
     let mut col = ColumnSort::new(w);
-    let equal_weights_when_flat = params.mode == FusionMode::Vistir;
     for y in 0..h {
         for (k, img) in [vis, tir].into_iter().enumerate() {
-            median_row(img, y, params.median_size, &mut col, &mut med[k]);
+            median_row(img, y, median_size, &mut col, &mut med[k]);
             base[k].next_row();
         }
-        let (b1, b2) = (&base[0].row, &base[1].row);
-        let out = dst.row_mut(y);
-        let (i1, i2) = (vis.row(y), tir.row(y));
+        let (b1, b2) = (&base[0].row[..w], &base[1].row[..w]);
+        let out = &mut dst.row_mut(y)[..w];
+        let (i1, i2) = (&vis.row(y)[..w], &tir.row(y)[..w]);
+        let (m1, m2) = (&med[0][..w], &med[1][..w]);
         for x in 0..w {
             let (d1, d2) = (f64::from(i1[x]) - b1[x], f64::from(i2[x]) - b2[x]);
-            let s1 = square(b1[x] - f64::from(med[0][x]));
-            let s2 = square(b2[x] - f64::from(med[1][x]));
+            let s1 = square(b1[x] - f64::from(m1[x]));
+            let s2 = square(b2[x] - f64::from(m2[x]));
             let (w1, w2) = if equal_weights_when_flat && s1 + s2 == 0.0 {
                 (0.5, 0.5)
             } else {
@@ -144,7 +172,6 @@ pub fn tsifsd_into(
             out[x] = matlab_uint8(f);
         }
     }
-    Ok(())
 }
 
 #[inline(always)]
@@ -214,6 +241,7 @@ impl<'a> BoxMean<'a> {
     }
 
     /// Advances to the next row and leaves its base layer in `self.row`.
+    #[inline(always)]
     fn next_row(&mut self) {
         let (w, h) = self.src.size();
         let size = self.size;
@@ -234,19 +262,33 @@ impl<'a> BoxMean<'a> {
         }
         self.y += 1;
         // Horizontal pass over the vertical means (exact integer sums, one rounding each).
+        // The divisions are independent, so they run as vectors; the periodic extension is
+        // then copied in runs rather than indexed modulo `w`.
         let inv = size as f64;
-        for k in 0..w + size - 1 {
-            self.ext[k] = self.acc[self.wrap(k, w)] as f64 / inv;
+        for (m, &a) in self.row.iter_mut().zip(&self.acc) {
+            *m = a as f64 / inv;
         }
+        let mut src = self.wrap(0, w);
+        let mut k = 0;
+        while k < self.ext.len() {
+            let run = (w - src).min(self.ext.len() - k);
+            self.ext[k..k + run].copy_from_slice(&self.row[src..src + run]);
+            k += run;
+            src = 0;
+        }
+        // The running sum is a serial chain; its divisions are not.
         let ext = &self.ext;
         let mut sum = 0.0;
         for &v in &ext[..size] {
             sum += v;
         }
-        self.row[0] = sum / inv;
+        self.row[0] = sum;
         for i in 1..w {
             sum += ext[i + size - 1] - ext[i - 1];
-            self.row[i] = sum / inv;
+            self.row[i] = sum;
+        }
+        for v in &mut self.row {
+            *v /= inv;
         }
     }
 }
@@ -272,6 +314,7 @@ impl ColumnSort {
 }
 
 /// Row `y` of `medfilt2(src, [size size])` (zero padding) into `out`.
+#[inline(always)]
 fn median_row(src: &GrayU8, y: usize, size: usize, col: &mut ColumnSort, out: &mut [u8]) {
     match size {
         1 => out.copy_from_slice(src.row(y)),
@@ -282,6 +325,7 @@ fn median_row(src: &GrayU8, y: usize, size: usize, col: &mut ColumnSort, out: &m
 
 /// 3×3 median: sort each column's three samples, then the median of the nine is
 /// `med3(max of the three lows, med3 of the three middles, min of the three highs)`.
+#[inline(always)]
 fn median3_row(src: &GrayU8, y: usize, col: &mut ColumnSort, out: &mut [u8]) {
     let (w, h) = src.size();
     let zeros = vec![0u8; if y == 0 || y + 1 == h { w } else { 0 }];
@@ -450,6 +494,28 @@ mod tests {
             tsifsd(&vis, &tir, &paper).unwrap(),
             tsifsd(&vis, &tir, &TsifsdParams::default()).unwrap()
         );
+    }
+
+    #[test]
+    fn the_avx2_build_gives_the_baseline_bits() {
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") {
+            for (w, h, m, n) in [
+                (64, 48, 3, 35),
+                (37, 29, 5, 4),
+                (130, 7, 3, 8),
+                (5, 3, 1, 1),
+            ] {
+                let (vis, tir) = (noise(w, h, 13), noise(w, h, 14));
+                for flat_half in [false, true] {
+                    let (mut a, mut b) = (GrayU8::new(w, h), GrayU8::new(w, h));
+                    fuse(&vis, &tir, m, n, flat_half, &mut a);
+                    // SAFETY: AVX2 checked above.
+                    unsafe { fuse_avx2(&vis, &tir, m, n, flat_half, &mut b) };
+                    assert_eq!(a, b, "{w}×{h} median {m} mean {n}");
+                }
+            }
+        }
     }
 
     #[test]
