@@ -128,6 +128,12 @@ fn write_atomically(
         })?;
         buf.flush().map_err(io)?;
     }
+    // Temporary files are private (0600); a written image is an ordinary output file.
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::PermissionsExt;
+        std::fs::set_permissions(tmp.path(), std::fs::Permissions::from_mode(0o644)).map_err(io)?;
+    }
     tmp.persist(path).map_err(|e| io(e.error))?;
     Ok(())
 }
