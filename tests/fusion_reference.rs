@@ -205,7 +205,9 @@ fn paper_mode_matches_the_transcription_and_vistir_mode_agrees_off_the_degenerat
     let pairs = pairs();
     // Only the default parameters on every pair; the other variants on a few pairs.
     let variant_pairs = |i: usize| {
-        i % 5 == 0 || pairs[i].name.starts_with("space") || pairs[i].name.starts_with("const")
+        i.is_multiple_of(5)
+            || pairs[i].name.starts_with("space")
+            || pairs[i].name.starts_with("const")
     };
     let mut jobs: Vec<(usize, String, Value)> = Vec::new(); // (pair, label, case)
     let mut t_params = Vec::new();

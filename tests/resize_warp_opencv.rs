@@ -11,6 +11,9 @@
 //! Inputs are deterministic: a fixed-seed proptest runner draws the case and ChaCha8 draws the
 //! pixels from the case's seed. Needs `--features oracle-opencv` (CI enables it); without it the
 //! only test here checks that CI did not forget the feature.
+// The ±1-pixel budget is 0 as measured; `<= budget` stays written so a future budget reads
+// the same way.
+#![allow(clippy::absurd_extreme_comparisons)]
 
 /// Largest allowed |vistir − OpenCV| on any `u8` pixel (the bound).
 #[cfg(feature = "oracle-opencv")]
@@ -262,6 +265,7 @@ mod oracle {
         let pairs = || ours.data().iter().zip(theirs.data());
         let differing = pairs().filter(|&(a, b)| a != b).count();
         let max_rel = pairs().map(rel).fold(0.0f32, f32::max);
+        #[allow(clippy::neg_cmp_op_on_partial_ord)] // NaN counts as a failure
         if let Some(i) = pairs().position(|p| !(rel(p) <= F32_REL_TOL)) {
             let (x, y) = (i % ours.width(), i / ours.width());
             return Err(TestCaseError::fail(format!(

@@ -319,7 +319,7 @@ fn anisodiff_at(
     level: Level,
 ) -> Result<GrayF64, ImageError> {
     src.check_not_empty("anisodiff")?;
-    if !(kappa > 0.0 && kappa.is_finite()) || !delta_t.is_finite() {
+    if !(kappa > 0.0 && kappa.is_finite() && delta_t.is_finite()) {
         return Err(ImageError::Invalid {
             what: "anisodiff".into(),
             reason: format!(
@@ -635,6 +635,7 @@ fn flux_one<const DIAG: bool>(g: f64, k: &FluxConsts) -> f64 {
         g / k.kappa
     };
     let y = q * q;
+    #[allow(clippy::neg_cmp_op_on_partial_ord)] // also true for NaN, on purpose
     if !(y <= EXP_NEG_MAX) {
         return flux_exact::<DIAG>(g, k);
     }
@@ -687,6 +688,8 @@ fn exp_neg<V: Lanes>(y: V) -> V {
 }
 
 /// `RN(2^(j/16))` and `RN(2^(j/16) − RN(2^(j/16)))`, j = 0..16 (computed with 60 digits).
+// 2^(j/16) to the nearest double (entry 8 is √2: data, not an approximation of a constant).
+#[allow(clippy::approx_constant)]
 const EXP2_HI: [f64; 16] = [
     1.0,
     1.0442737824274138,
@@ -827,6 +830,7 @@ impl Lanes for f64 {
         self.to_bits() == 0
     }
     #[inline(always)]
+    #[allow(clippy::neg_cmp_op_on_partial_ord)] // true for NaN too, on purpose
     fn not_le_mask(self, lim: Self) -> u32 {
         u32::from(!(self <= lim))
     }

@@ -100,7 +100,7 @@ pub fn tsifsd_into(
     dst: &mut GrayU8,
 ) -> Result<(), ImageError> {
     check_pair(vis, tir, "tsifsd")?;
-    if params.median_size % 2 == 0 {
+    if params.median_size.is_multiple_of(2) {
         return Err(ImageError::Invalid {
             what: "tsifsd median_size".into(),
             reason: format!("must be odd, got {}", params.median_size),

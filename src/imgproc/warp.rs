@@ -653,11 +653,7 @@ mod tests {
             3.3,
             -3.7,
         ] {
-            assert_eq!(
-                round_half_even_i32(v),
-                (v as f64).round_ties_even() as i32,
-                "{v}"
-            );
+            assert_eq!(round_half_even_i32(v), v.round_ties_even() as i32, "{v}");
         }
         assert_eq!(clamp_to_i32_range(f64::NAN), i32::MAX as f64);
         assert_eq!(clamp_to_i32_range(-1e300), i32::MIN as f64);
