@@ -9,16 +9,15 @@
 //! did not forget the feature.
 
 /// Largest allowed difference between vistir's and OpenCV's output: bit-exact with OpenCV 4.6.
+mod common;
+
 #[cfg(feature = "oracle-opencv")]
 const CLAHE_MAX_DIFF_LSB: u32 = 0;
 
 #[cfg(not(feature = "oracle-opencv"))]
 #[test]
 fn opencv_oracle_is_enabled_in_ci() {
-    if std::env::var("CI").as_deref() == Ok("true") {
-        panic!("the CLAHE parity tests need OpenCV: enable --features oracle-opencv");
-    }
-    eprintln!("SKIP clahe_opencv: built without --features oracle-opencv");
+    common::opencv_oracle_missing("CLAHE");
 }
 
 #[cfg(feature = "oracle-opencv")]
@@ -27,24 +26,11 @@ mod oracle {
     use opencv::core::{Mat, Size};
     use opencv::prelude::*;
     use proptest::prelude::*;
-    use proptest::test_runner::{Config, RngAlgorithm, TestCaseError, TestRng, TestRunner};
+    use proptest::test_runner::TestCaseError;
     use rand::{Rng, SeedableRng};
     use rand_chacha::ChaCha8Rng;
     use vistir::imgproc::clahe::{ClaheParams, clahe_u8, clahe_u16};
     use vistir::imgproc::{Gray, GrayU8, GrayU16};
-
-    /// Deterministic runner: the same cases on every machine and run, no regression files.
-    fn runner(cases: u32, seed: u8) -> TestRunner {
-        let config = Config {
-            cases,
-            failure_persistence: None,
-            ..Config::default()
-        };
-        TestRunner::new_with_rng(
-            config,
-            TestRng::from_seed(RngAlgorithm::ChaCha, &[seed; 32]),
-        )
-    }
 
     /// What the image shows.
     #[derive(Clone, Copy, Debug)]
@@ -220,7 +206,7 @@ mod oracle {
     /// 600 random 8-bit cases from 1×1 to 300×300, grids 1–16 each way: zero differing pixels.
     #[test]
     fn clahe_u8_is_bit_exact_with_opencv() {
-        runner(600, 0xC1)
+        super::common::seeded_runner(600, 0xC1)
             .run(&case(300), |case| {
                 let data: Vec<u8> = image(case.width, case.height, case.kind, 255, case.seed)
                     .into_iter()
@@ -239,7 +225,7 @@ mod oracle {
     /// 150 random 16-bit cases (65536 bins) up to 160×160: zero differing pixels.
     #[test]
     fn clahe_u16_is_bit_exact_with_opencv() {
-        runner(150, 0xC2)
+        super::common::seeded_runner(150, 0xC2)
             .run(&case(160), |case| {
                 let data: Vec<u16> = image(case.width, case.height, case.kind, 65535, case.seed)
                     .into_iter()

@@ -1,19 +1,10 @@
 //! Property tests (proptest, fixed seed) for the orbit kernels and the scenario format.
 
+mod common;
+
 use proptest::prelude::*;
-use proptest::test_runner::{Config, RngAlgorithm, TestRng, TestRunner};
 use vistir::orbit::{AU, HcwOrbit, R_EARTH, ShadowModel, hcw_stm, lit_fraction};
 use vistir::scenario::Scenario;
-
-/// Deterministic runner: same cases on every machine and run, no regression files.
-fn runner(cases: u32) -> TestRunner {
-    let config = Config {
-        cases,
-        failure_persistence: None,
-        ..Config::default()
-    };
-    TestRunner::new_with_rng(config, TestRng::from_seed(RngAlgorithm::ChaCha, &[7; 32]))
-}
 
 /// Any HCW orbit, propagated by the closed-form STM, equals its parametric form, and the STM
 /// composes. Relative tolerance 1e-9: the STM's `6(s − nt)` terms reach ~1e2 over 3 orbits, and
@@ -29,7 +20,7 @@ fn hcw_stm_agrees_with_the_parametric_solution() {
         -30.0..30.0f64,
         -2.0..2.0f64,
     );
-    runner(512)
+    common::seeded_runner(512, 7)
         .run(
             &(orbit, 0.0..17_000.0f64, 0.0..17_000.0f64),
             |((a0, b0, alpha, beta, y_off, x_drift), t1, t2)| {
@@ -59,7 +50,7 @@ fn hcw_stm_agrees_with_the_parametric_solution() {
 #[test]
 fn shadow_models_agree_away_from_the_edge() {
     let sun = nalgebra::Vector3::new(AU, 0.0, 0.0);
-    runner(2048)
+    common::seeded_runner(2048, 7)
         .run(
             &(6.5e6..8.0e6f64, -3.15..3.15f64, -1.57..1.57f64),
             |(r, lon, lat)| {
@@ -104,7 +95,7 @@ fn scenarios_round_trip_through_toml() {
         ),
         (0.0..1e-3f64, 0.0..0.99f64, 0..=i64::MAX as u64),
     );
-    runner(256)
+    common::seeded_runner(256, 7)
         .run(
             &values,
             |(

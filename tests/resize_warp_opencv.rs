@@ -16,6 +16,8 @@
 #![allow(clippy::absurd_extreme_comparisons)]
 
 /// Largest allowed |vistir − OpenCV| on any `u8` pixel (the bound).
+mod common;
+
 #[cfg(feature = "oracle-opencv")]
 const U8_MAX_DIFF_LSB: u32 = 1;
 /// Largest allowed number of ±1 `u8` pixels over all cases of one test: measured 0 (bit-exact).
@@ -28,10 +30,7 @@ const F32_REL_TOL: f32 = 0.0;
 #[cfg(not(feature = "oracle-opencv"))]
 #[test]
 fn opencv_oracle_is_enabled_in_ci() {
-    if std::env::var("CI").as_deref() == Ok("true") {
-        panic!("the resize/warp parity tests need OpenCV: enable --features oracle-opencv");
-    }
-    eprintln!("SKIP resize_warp_opencv: built without --features oracle-opencv");
+    common::opencv_oracle_missing("resize/warp");
 }
 
 #[cfg(feature = "oracle-opencv")]
@@ -42,26 +41,13 @@ mod oracle {
     use opencv::imgproc::{INTER_CUBIC, INTER_LINEAR, INTER_NEAREST};
     use opencv::prelude::*;
     use proptest::prelude::*;
-    use proptest::test_runner::{Config, RngAlgorithm, TestCaseError, TestRng, TestRunner};
+    use proptest::test_runner::TestCaseError;
     use rand::{Rng, SeedableRng};
     use rand_chacha::ChaCha8Rng;
     use std::cell::Cell;
     use vistir::imgproc::resize::{resize_cubic_f32, resize_cubic_u8};
     use vistir::imgproc::warp::{Interpolation, warp_perspective_f32, warp_perspective_u8};
     use vistir::imgproc::{Gray, GrayF32, GrayU8};
-
-    /// Deterministic runner: the same cases on every machine and run, no regression files.
-    fn runner(cases: u32, seed: u8) -> TestRunner {
-        let config = Config {
-            cases,
-            failure_persistence: None,
-            ..Config::default()
-        };
-        TestRunner::new_with_rng(
-            config,
-            TestRng::from_seed(RngAlgorithm::ChaCha, &[seed; 32]),
-        )
-    }
 
     /// What one test measured over all its cases.
     #[derive(Default)]
@@ -330,7 +316,7 @@ mod oracle {
     #[test]
     fn resize_cubic_u8_matches_opencv() {
         let tally = Tally::default();
-        runner(600, 0x52)
+        super::common::seeded_runner(600, 0x52)
             .run(&resize_case(400), |case| {
                 let off_by_one = check_resize_u8(&case)?;
                 tally.add(case.dst.0 * case.dst.1, off_by_one, 0.0);
@@ -374,7 +360,7 @@ mod oracle {
     #[test]
     fn resize_cubic_f32_matches_opencv() {
         let tally = Tally::default();
-        runner(150, 0x53)
+        super::common::seeded_runner(150, 0x53)
             .run(&resize_case(300), |case| {
                 let src = image_f32(case.src.0, case.src.1, case.kind, case.seed);
                 let theirs = opencv_resize(&src, case.dst.0, case.dst.1).expect("OpenCV resize");
@@ -554,7 +540,7 @@ mod oracle {
     #[test]
     fn warp_perspective_u8_matches_opencv() {
         let tallies: [Tally; 3] = Default::default();
-        runner(600, 0x57)
+        super::common::seeded_runner(600, 0x57)
             .run(&warp_case(300), |case| {
                 let src = image(case.src.0, case.src.1, case.kind, case.seed);
                 let (w, h) = case.dst;
@@ -581,7 +567,7 @@ mod oracle {
     #[test]
     fn warp_perspective_f32_matches_opencv() {
         let tally = Tally::default();
-        runner(150, 0x58)
+        super::common::seeded_runner(150, 0x58)
             .run(&warp_case(200), |case| {
                 let src = image_f32(case.src.0, case.src.1, case.kind, case.seed);
                 let (w, h) = case.dst;

@@ -244,3 +244,27 @@ macro_rules! require_reference {
 }
 #[allow(unused_imports)]
 pub(crate) use require_reference;
+
+/// A deterministic proptest runner: ChaCha seeded with `[seed; 32]`, no failure-persistence
+/// files, so every machine and run draws the same cases.
+pub fn seeded_runner(cases: u32, seed: u8) -> proptest::test_runner::TestRunner {
+    use proptest::test_runner::{Config, RngAlgorithm, TestRng, TestRunner};
+    let config = Config {
+        cases,
+        failure_persistence: None,
+        ..Config::default()
+    };
+    TestRunner::new_with_rng(
+        config,
+        TestRng::from_seed(RngAlgorithm::ChaCha, &[seed; 32]),
+    )
+}
+
+/// For test files whose oracle is OpenCV through the `opencv` crate, built without
+/// `--features oracle-opencv`: fail in CI (the parity tests must run there), skip elsewhere.
+pub fn opencv_oracle_missing(what: &str) {
+    if in_ci() {
+        panic!("the {what} parity tests need OpenCV: enable --features oracle-opencv");
+    }
+    eprintln!("SKIP {what}: built without --features oracle-opencv");
+}
