@@ -4,7 +4,7 @@
 //! background's noise. A pixel is target when its value exceeds `threshold`; an optional
 //! morphological opening (erosion then dilation with a `(2r+1)²` square) removes isolated hot
 //! pixels and noise spikes that pass the threshold, and an optional dilation grows the mask to
-//! keep the target's dim limb. Both use separable running min/max, O(r) per pixel.
+//! keep the target's dim limb. Both are separable running counts, O(1) per pixel.
 
 use super::image::{Gray, GrayU8, ImageError};
 
@@ -58,42 +58,60 @@ pub fn apply_mask(src: &GrayU8, mask: &GrayU8, dst: &mut GrayU8) -> Result<(), I
     Ok(())
 }
 
-#[derive(Clone, Copy)]
+#[derive(Clone, Copy, PartialEq)]
 enum Op {
+    /// Erosion: on where the whole (clipped) window is on.
     Min,
+    /// Dilation: on where any pixel of the window is on.
     Max,
 }
 
-/// Erosion (`Min`) or dilation (`Max`) with a `(2r+1)²` square, borders replicated (the window
-/// is clipped to the image).
+/// Erosion or dilation of a 0/255 mask with a `(2r+1)²` square, the window clipped at the
+/// borders (min/max over the samples inside, i.e. replicated borders). Separable, and O(1) per
+/// pixel: a running count of "on" samples over each window decides, so the cost does not grow
+/// with `r`.
 fn morph(src: &GrayU8, r: usize, op: Op) -> GrayU8 {
-    let pick = |a: u8, b: u8| match op {
-        Op::Min => a.min(b),
-        Op::Max => a.max(b),
-    };
     let (w, h) = src.size();
-    let mut rows = Gray::new(w, h);
+    let decide = |count: u32, len: usize| {
+        if op == Op::Min {
+            count as usize == len
+        } else {
+            count > 0
+        }
+    };
+    // Rows: prefix counts of "on" samples, then each clipped window in O(1).
+    let mut rows = vec![0u8; w * h];
+    let mut prefix = vec![0u32; w + 1];
     for y in 0..h {
-        let line = src.row(y);
-        let out = rows.row_mut(y);
-        for x in 0..w {
-            let (a, b) = (x.saturating_sub(r), (x + r).min(w - 1));
-            out[x] = line[a..=b]
-                .iter()
-                .copied()
-                .reduce(pick)
-                .expect("window is never empty");
+        for (x, &v) in src.row(y).iter().enumerate() {
+            prefix[x + 1] = prefix[x] + (v != 0) as u32;
+        }
+        let out = &mut rows[y * w..(y + 1) * w];
+        for (x, o) in out.iter_mut().enumerate() {
+            let (a, b) = (x.saturating_sub(r), (x + r + 1).min(w));
+            *o = decide(prefix[b] - prefix[a], b - a) as u8;
         }
     }
+    // Columns: a running count per column over the rows of the window, slid down row by row.
     let mut out = Gray::new(w, h);
+    let mut count = vec![0u32; w];
+    let (mut lo, mut hi) = (0usize, 0usize);
     for y in 0..h {
-        let (a, b) = (y.saturating_sub(r), (y + r).min(h - 1));
-        for x in 0..w {
-            let v = (a..=b)
-                .map(|yy| rows.get(x, yy))
-                .reduce(pick)
-                .expect("window is never empty");
-            out.set(x, y, v);
+        let (a, b) = (y.saturating_sub(r), (y + r + 1).min(h));
+        while hi < b {
+            for (c, &v) in count.iter_mut().zip(&rows[hi * w..(hi + 1) * w]) {
+                *c += v as u32;
+            }
+            hi += 1;
+        }
+        while lo < a {
+            for (c, &v) in count.iter_mut().zip(&rows[lo * w..(lo + 1) * w]) {
+                *c -= v as u32;
+            }
+            lo += 1;
+        }
+        for (o, &c) in out.row_mut(y).iter_mut().zip(&count) {
+            *o = if decide(c, b - a) { 255 } else { 0 };
         }
     }
     out
