@@ -4,7 +4,9 @@
 //! seed 2016) and a smooth warm blob on a constant sky level in TIR. Goals from the issue:
 //! TSIFSD ≤ 10 ms and ADF ≤ 40 ms on one core. Measured once on the shared 2-core machine (others
 //! building): TSIFSD 15.8 ms, ADF 235 ms (medians) before the kernels were reworked. The NumPy
-//! transcription takes 284 ms and 2520 ms on the same kind of pair. `anisodiff_vis` and
+//! transcription takes 284 ms and 2520 ms on the same kind of pair. After the row-wavefront
+//! and shortcut rework of `adf.rs` (same bits): ADF 104 → 80 ms, `anisodiff_vis` 30 → 22 ms,
+//! `anisodiff_tir` 58 → 40 ms (medians, better of two runs, machine shared). `anisodiff_vis` and
 //! `anisodiff_tir` time the two diffusions of ADF alone.
 //!
 //! Run with `cargo bench --bench fusion`.

@@ -71,11 +71,32 @@
 //! exactly, so the other pixel's term is the exact negation. That leaves 4 exp per pixel and
 //! iteration instead of 8. A vector of edges whose `∇` are all +0 (flat sky) skips the exp: the
 //! formula gives +0 there anyway. `∇/κ` is the exact quotient, computed without a division
-//! (Markstein, see `flux_row`). Rows are processed in chunks of 128 edges so that a chunk's
-//! edge terms are summed while still in L1. The kernels are written once over a lane type
-//! (`Lanes`: one IEEE operation per lane, no contraction) and compiled for AVX-512F+FMA,
-//! AVX2+FMA or the baseline, chosen at run time; `every_simd_level_gives_the_same_bits` checks
-//! that all three give the same bits.
+//! (Markstein, see `flux_row`). A chunk of 128 pixels whose two input rows hold one value,
+//! below a chunk that was such a chunk too, keeps its values without any arithmetic: every
+//! term is +0 there. Where every lane of a vector has `(∇/κ)² ≤ 0.0216` (smooth areas), the
+//! exp's range reduction is the identity and is skipped (`exp_neg_small`, same bits). Each
+//! flux row runs as two loops over at most 128 edges (`∇` and `(∇/κ)²` into L1, then the
+//! exp), which shortens the dependency chain the CPU must overlap. Rows are processed in
+//! chunks of 128 edges so that a chunk's edge terms are summed while still in L1.
+//!
+//! The iterations run as a wavefront over rows (`diffuse_impl`): iteration `l` computes row
+//! `t − l` as soon as iteration `l − 1` has row `t − l + 1`. Each iteration keeps a ring of
+//! three rows and its own edge rows (about 80 KB per iteration at width 1024, so L2 holds all
+//! 10). The image is read once as u8 and written once, and nothing of its size is allocated
+//! besides the result. Only the schedule differs: every pixel gets the same operations in the
+//! same order as with one full pass per iteration.
+//!
+//! Measured on the shared 2-core test machine (AVX-512, others building) with `cargo bench
+//! --bench fusion`, medians, better of two runs: ADF 104 → 80 ms, the VIS diffusion
+//! 30 → 22 ms, the TIR one 58 → 40 ms. Best of 15 in an interleaved A/B run: 85 → 74, 28 → 23
+//! and 44 → 37.5 ms. The wavefront alone changed nothing measurable, because the kernel is
+//! compute-bound, not memory-bound. The gains come from the two shortcuts above, flux buffers
+//! left uninitialised (not zeroed), the covariance sums run side by side, and not building
+//! the detail images. ADF is still about 2× from the 40 ms goal.
+//!
+//! The kernels are written once over a lane type (`Lanes`: one IEEE operation per lane, no
+//! contraction) and compiled for AVX-512F+FMA, AVX2+FMA or the baseline, chosen at run time;
+//! `every_simd_level_gives_the_same_bits` checks that all three give the same bits.
 
 pub use super::tsifsd::FusionMode;
 use super::tsifsd::{check_pair, matlab_uint8};
@@ -146,8 +167,10 @@ pub fn adf_into(
     let p = if n == 1 {
         [0.5, 0.5]
     } else {
-        let (d1, d2) = (details(tir, &a1), details(vis, &a2));
-        kl_weights(covariance(&d1, &d2), params.mode)
+        let (i1, i2, a1, a2) = (tir.data(), vis.data(), a1.data(), a2.data());
+        let d1 = |k: usize| f64::from(i1[k]) - a1[k];
+        let d2 = |k: usize| f64::from(i2[k]) - a2[k];
+        kl_weights(covariance(n, d1, d2), params.mode)
     };
     if dst.size() != (w, h) {
         *dst = GrayU8::new(w, h);
@@ -176,32 +199,38 @@ fn check_params(params: &AdfParams) -> Result<(), ImageError> {
     Ok(())
 }
 
-fn details(src: &GrayU8, base: &GrayF64) -> Vec<f64> {
-    src.data()
-        .iter()
-        .zip(base.data())
-        .map(|(&i, &a)| f64::from(i) - a)
-        .collect()
-}
-
 /// The sample covariance `[c₁₁, c₁₂, c₂₂]` of paired samples (mean-subtracted, `N − 1`; needs
-/// `N ≥ 2`). Sums run in blocks so that rounding grows like √blocks, not N.
-fn covariance(d1: &[f64], d2: &[f64]) -> [f64; 3] {
+/// `N ≥ 2`), sample `k` being `(d1(k), d2(k))`. Sums run in blocks so that rounding grows like
+/// √blocks, not N.
+fn covariance(len: usize, d1: impl Fn(usize) -> f64, d2: impl Fn(usize) -> f64) -> [f64; 3] {
     const BLOCK: usize = 1024;
-    let n = d1.len() as f64;
-    fn blocked(n: usize, f: impl Fn(usize) -> f64) -> f64 {
-        (0..n)
-            .step_by(BLOCK)
-            .map(|s| (s..(s + BLOCK).min(n)).map(&f).sum::<f64>())
-            .sum()
+    let n = len as f64;
+    // Each of the sums adds the same terms in the same order as a pass of its own would
+    // (`Iterator::sum`: from −0, block by block); they run side by side so that their
+    // latency chains overlap.
+    fn blocked<const M: usize>(n: usize, f: impl Fn(usize) -> [f64; M]) -> [f64; M] {
+        let mut total = [-0.0; M];
+        for s in (0..n).step_by(BLOCK) {
+            let mut part = [-0.0; M];
+            for k in s..(s + BLOCK).min(n) {
+                let v = f(k);
+                for j in 0..M {
+                    part[j] += v[j];
+                }
+            }
+            for j in 0..M {
+                total[j] += part[j];
+            }
+        }
+        total
     }
-    let len = d1.len();
-    let m1 = blocked(len, |k| d1[k]) / n;
-    let m2 = blocked(len, |k| d2[k]) / n;
-    let c11 = blocked(len, |k| (d1[k] - m1) * (d1[k] - m1)) / (n - 1.0);
-    let c12 = blocked(len, |k| (d1[k] - m1) * (d2[k] - m2)) / (n - 1.0);
-    let c22 = blocked(len, |k| (d2[k] - m2) * (d2[k] - m2)) / (n - 1.0);
-    [c11, c12, c22]
+    let [s1, s2] = blocked(len, |k| [d1(k), d2(k)]);
+    let (m1, m2) = (s1 / n, s2 / n);
+    let [s11, s12, s22] = blocked(len, |k| {
+        let (e1, e2) = (d1(k) - m1, d2(k) - m2);
+        [e1 * e1, e1 * e2, e2 * e2]
+    });
+    [s11 / (n - 1.0), s12 / (n - 1.0), s22 / (n - 1.0)]
 }
 
 /// The KL weights `p` from the covariance `[c₁₁, c₁₂, c₂₂]`, as the authors pick them (module
@@ -328,22 +357,29 @@ fn anisodiff_at(
         });
     }
     let (w, h) = src.size();
-    let pw = w + 2;
-    // Zero-padded images; the ring stays 0, as imfilter pads every iteration afresh.
-    let mut cur = vec![0.0f64; pw * (h + 2)];
-    for y in 0..h {
-        for (d, &s) in cur[(y + 1) * pw + 1..][..w].iter_mut().zip(src.row(y)) {
-            *d = f64::from(s);
-        }
-    }
-    diffuse(&mut cur, w, h, iterations, delta_t, kappa, level);
     let mut out = GrayF64::new(w, h);
-    for y in 0..h {
-        out.row_mut(y)
-            .copy_from_slice(&cur[(y + 1) * pw + 1..][..w]);
+    if iterations == 0 {
+        for y in 0..h {
+            for (d, &s) in out.row_mut(y).iter_mut().zip(src.row(y)) {
+                *d = f64::from(s);
+            }
+        }
+        return Ok(out);
+    }
+    let k = FluxConsts::new(kappa);
+    // Up to MAX_LEVELS iterations per pass over the image; the paper's 10 take one pass.
+    let mut done = 0;
+    while done < iterations {
+        let levels = (iterations - done).min(MAX_LEVELS);
+        diffuse(src, &mut out, done == 0, levels, delta_t, &k, level);
+        done += levels;
     }
     Ok(out)
 }
+
+/// Iterations per wavefront pass of [`diffuse_impl`]. Its working set is about
+/// `10·(w + 2)` doubles per iteration (80 KB per iteration at w = 1024), meant to stay in L2.
+const MAX_LEVELS: usize = 16;
 
 /// Edge fluxes `h·c(∇)·∇` for the edges between padded rows `r` and `r + 1` (`v`, `d`, `a`)
 /// and within row `r` (`hz`); `prev_*` hold the same for rows `r − 1` and `r`.
@@ -355,6 +391,9 @@ struct EdgeRows {
     prev_v: Vec<f64>,
     prev_d: Vec<f64>,
     prev_a: Vec<f64>,
+    /// Per chunk of [`diffuse_row`]: its `v`, `d`, `a` are all +0 (`prev_flat`: the row above).
+    flat: Vec<bool>,
+    prev_flat: Vec<bool>,
 }
 
 impl EdgeRows {
@@ -368,6 +407,8 @@ impl EdgeRows {
             prev_v: z(),
             prev_d: z(),
             prev_a: z(),
+            flat: vec![false; pw.div_ceil(CHUNK - 1)],
+            prev_flat: vec![false; pw.div_ceil(CHUNK - 1)],
         }
     }
 }
@@ -433,69 +474,116 @@ impl FluxConsts {
     }
 }
 
-/// Runs `anisodiff2D` at the given level (the CPU must support it).
+/// Runs `levels` iterations of `anisodiff2D` at the given level (the CPU must support it): from
+/// `src` into `out` if `from_src`, else from `out` into itself.
 fn diffuse(
-    cur: &mut Vec<f64>,
-    w: usize,
-    h: usize,
-    iterations: usize,
+    src: &GrayU8,
+    out: &mut GrayF64,
+    from_src: bool,
+    levels: usize,
     dt: f64,
-    kappa: f64,
+    k: &FluxConsts,
     level: Level,
 ) {
-    let k = FluxConsts::new(kappa);
     match level {
         #[cfg(target_arch = "x86_64")]
         // SAFETY: `Level::detect` (or `at_most`) found AVX-512F and FMA on this CPU.
-        Level::Avx512 => unsafe { diffuse_avx512(cur, w, h, iterations, dt, &k) },
+        Level::Avx512 => unsafe { diffuse_avx512(src, out, from_src, levels, dt, k) },
         #[cfg(target_arch = "x86_64")]
         // SAFETY: `Level::detect` (or `at_most`) found AVX2 and FMA on this CPU.
-        Level::Avx2 => unsafe { diffuse_avx2(cur, w, h, iterations, dt, &k) },
-        _ => diffuse_impl::<f64>(cur, w, h, iterations, dt, &k),
+        Level::Avx2 => unsafe { diffuse_avx2(src, out, from_src, levels, dt, k) },
+        _ => diffuse_impl::<f64>(src, out, from_src, levels, dt, k),
     }
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f,fma")]
 fn diffuse_avx512(
-    cur: &mut Vec<f64>,
-    w: usize,
-    h: usize,
-    iterations: usize,
+    src: &GrayU8,
+    out: &mut GrayF64,
+    from_src: bool,
+    levels: usize,
     dt: f64,
     k: &FluxConsts,
 ) {
-    diffuse_impl::<lanes::F64x8>(cur, w, h, iterations, dt, k)
+    diffuse_impl::<lanes::F64x8>(src, out, from_src, levels, dt, k)
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
 fn diffuse_avx2(
-    cur: &mut Vec<f64>,
-    w: usize,
-    h: usize,
-    iterations: usize,
+    src: &GrayU8,
+    out: &mut GrayF64,
+    from_src: bool,
+    levels: usize,
     dt: f64,
     k: &FluxConsts,
 ) {
-    diffuse_impl::<lanes::F64x4>(cur, w, h, iterations, dt, k)
+    diffuse_impl::<lanes::F64x4>(src, out, from_src, levels, dt, k)
 }
 
+/// `levels` explicit Perona–Malik steps as a wavefront over rows: at step `t` the input row `t`
+/// enters, and iteration `l` computes its row `t − l`, whose three inputs (rows `t − l − 1 ..=
+/// t − l + 1` of iteration `l − 1`) are then ready. Each iteration keeps its last three rows in
+/// a ring and its own edge rows, so the working set stays in cache across iterations. Every
+/// pixel gets the same operations in the same order as a full-image step, so the bits are
+/// those of `levels` separate passes. Rows of `out` are read (when `!from_src`) before the
+/// last iteration overwrites them, `levels` rows behind.
 #[inline(always)]
 fn diffuse_impl<V: Lanes>(
-    cur: &mut Vec<f64>,
-    w: usize,
-    h: usize,
-    iterations: usize,
+    src: &GrayU8,
+    out: &mut GrayF64,
+    from_src: bool,
+    levels: usize,
     dt: f64,
     k: &FluxConsts,
 ) {
+    let (w, h) = out.size();
     let pw = w + 2;
-    let mut next = cur.clone();
-    let mut edges = EdgeRows::new(pw);
-    for _ in 0..iterations {
-        diffuse_once::<V>(cur, &mut next, w, h, dt, k, &mut edges);
-        std::mem::swap(cur, &mut next);
+    let ring = 3 * pw;
+    // Padded rows (zero columns 0 and w + 1) of iterations 0..levels, three each: padded row
+    // r in slot r % 3. Padded rows 0 and h + 1 are the zero row.
+    let zero = vec![0.0f64; pw];
+    let mut rings = vec![0.0f64; levels * ring];
+    let mut edges: Vec<EdgeRows> = (0..levels).map(|_| EdgeRows::new(pw)).collect();
+    for t in 1..=h + levels {
+        if t <= h {
+            let dst = &mut rings[(t % 3) * pw + 1..][..w];
+            if from_src {
+                for (d, &s) in dst.iter_mut().zip(src.row(t - 1)) {
+                    *d = f64::from(s);
+                }
+            } else {
+                dst.copy_from_slice(out.row(t - 1));
+            }
+        }
+        for l in 1..=levels.min(t - 1) {
+            let r = t - l;
+            if r > h {
+                continue;
+            }
+            let (before, after) = rings.split_at_mut(l * ring);
+            let input = &before[(l - 1) * ring..];
+            let row = |i: usize| {
+                if i == 0 || i == h + 1 {
+                    &zero[..]
+                } else {
+                    &input[(i % 3) * pw..][..pw]
+                }
+            };
+            let (up, down) = (row(r), row(r + 1));
+            let e = &mut edges[l - 1];
+            if r == 1 {
+                // Edges between padded rows 0 and 1 (only their lower ends are pixels).
+                edge_rows_below::<V>(&zero, up, 0, pw - 1, k, e);
+            }
+            let dst = if l == levels {
+                out.row_mut(r - 1)
+            } else {
+                &mut after[(r % 3) * pw + 1..][..w]
+            };
+            diffuse_row::<V>(up, down, w, dt, k, e, dst);
+        }
     }
 }
 
@@ -505,51 +593,85 @@ fn diagonal_scale() -> f64 {
     1.0 / (dd * dd)
 }
 
-/// One explicit Perona–Malik step from `cur` into `next` (both padded, `(w+2)×(h+2)`).
+/// One explicit Perona–Malik step of padded row `up` (with `down` below it; `e` holds the
+/// edges to the row above) into `out` (the `w` pixels of that row).
 #[inline(always)]
-fn diffuse_once<V: Lanes>(
-    cur: &[f64],
-    next: &mut [f64],
+fn diffuse_row<V: Lanes>(
+    up: &[f64],
+    down: &[f64],
     w: usize,
-    h: usize,
     dt: f64,
     k: &FluxConsts,
     e: &mut EdgeRows,
+    out: &mut [f64],
 ) {
-    let pw = w + 2;
-    let row = |r: usize| &cur[r * pw..(r + 1) * pw];
-    // Edges between padded rows 0 and 1 (only their lower ends are pixels).
-    edge_rows_below::<V>(row(0), row(1), 0, pw - 1, k, e);
-    for r in 1..=h {
-        std::mem::swap(&mut e.prev_v, &mut e.v);
-        std::mem::swap(&mut e.prev_d, &mut e.d);
-        std::mem::swap(&mut e.prev_a, &mut e.a);
-        let (up, down) = (row(r), row(r + 1));
-        // Chunks of pixels x0..x1, small enough that their edges stay in L1 until summed.
-        // They need the edges at padded indices x0..=x1; neighbouring chunks share one, which
-        // both compute with the same bits.
-        let mut x0 = 0;
-        while x0 < w {
-            let x1 = (x0 + CHUNK - 1).min(w);
+    std::mem::swap(&mut e.prev_v, &mut e.v);
+    std::mem::swap(&mut e.prev_d, &mut e.d);
+    std::mem::swap(&mut e.prev_a, &mut e.a);
+    std::mem::swap(&mut e.prev_flat, &mut e.flat);
+    // Chunks of pixels x0..x1, small enough that their edges stay in L1 until summed.
+    // They need the edges at padded indices x0..=x1; neighbouring chunks share one, which
+    // both compute with the same bits.
+    let mut x0 = 0;
+    let mut chunk = 0;
+    while x0 < w {
+        let x1 = (x0 + CHUNK - 1).min(w);
+        // The chunk's edges join padded columns x0..=x1 + 1 of `up` and `down`. If all of
+        // those hold the same finite value, every edge's ∇ is +0 and so is its flux. If the
+        // row above's edges were all +0 too, every term is +0 and each pixel keeps its value
+        // (`old + dt·(±0) = old`, as no value is −0).
+        let c = up[x0];
+        let flat = c.is_finite()
+            && all_bits(&up[x0..x1 + 2], c.to_bits())
+            && all_bits(&down[x0..x1 + 2], c.to_bits());
+        e.flat[chunk] = flat;
+        if flat {
+            e.v[x0..=x1].fill(0.0);
+            e.d[x0..=x1].fill(0.0);
+            e.a[x0..=x1].fill(0.0);
+            e.hz[x0..=x1].fill(0.0);
+            if e.prev_flat[chunk] && c.to_bits() != (-0.0f64).to_bits() {
+                out[x0..x1].fill(c);
+                x0 = x1;
+                chunk += 1;
+                continue;
+            }
+        } else {
             edge_rows_below::<V>(up, down, x0, x1 + 1, k, e);
             flux_row::<V, false>(&up[x0 + 1..], &up[x0..], k, &mut e.hz[x0..=x1]);
-            // Pixel x of row r (padded column x + 1). Terms in MATLAB's order N S W E NE SE
-            // SW NW.
-            let (t_n, t_s) = (&e.v[x0 + 1..=x1], &e.prev_v[x0 + 1..=x1]);
-            let (t_w, t_e) = (&e.hz[x0 + 1..=x1], &e.hz[x0..x1]);
-            let (t_ne, t_se) = (&e.a[x0..x1], &e.prev_d[x0..x1]);
-            let (t_sw, t_nw) = (&e.prev_a[x0 + 1..=x1], &e.d[x0 + 1..=x1]);
-            let old = &up[x0 + 1..=x1];
-            let out = &mut next[r * pw + 1 + x0..][..x1 - x0];
-            for x in 0..x1 - x0 {
-                let sum = t_n[x] - t_s[x] + t_w[x] - t_e[x] + t_ne[x] - t_se[x] - t_sw[x] + t_nw[x];
-                out[x] = old[x] + dt * sum;
-            }
-            x0 = x1;
         }
+        // Pixel x of the row (padded column x + 1). Terms in MATLAB's order N S W E NE SE
+        // SW NW.
+        let (t_n, t_s) = (&e.v[x0 + 1..=x1], &e.prev_v[x0 + 1..=x1]);
+        let (t_w, t_e) = (&e.hz[x0 + 1..=x1], &e.hz[x0..x1]);
+        let (t_ne, t_se) = (&e.a[x0..x1], &e.prev_d[x0..x1]);
+        let (t_sw, t_nw) = (&e.prev_a[x0 + 1..=x1], &e.d[x0 + 1..=x1]);
+        let old = &up[x0 + 1..=x1];
+        let out = &mut out[x0..x1];
+        for x in 0..x1 - x0 {
+            let sum = t_n[x] - t_s[x] + t_w[x] - t_e[x] + t_ne[x] - t_se[x] - t_sw[x] + t_nw[x];
+            out[x] = old[x] + dt * sum;
+        }
+        x0 = x1;
+        chunk += 1;
     }
 }
 
+/// Every element of `s` has the bits `b`.
+#[inline(always)]
+fn all_bits(s: &[f64], b: u64) -> bool {
+    let mut it = s.chunks_exact(8);
+    for ch in &mut it {
+        let mut ok = true;
+        for v in ch {
+            ok &= v.to_bits() == b;
+        }
+        if !ok {
+            return false;
+        }
+    }
+    it.remainder().iter().all(|v| v.to_bits() == b)
+}
 /// Edge indices per chunk of [`diffuse_once`] (a multiple of every lane count).
 const CHUNK: usize = 128;
 
@@ -580,6 +702,29 @@ fn edge_rows_below<V: Lanes>(
 #[inline(always)]
 fn flux_row<V: Lanes, const DIAG: bool>(to: &[f64], from: &[f64], k: &FluxConsts, out: &mut [f64]) {
     let n = out.len();
+    let mut s = 0;
+    while s < n {
+        let e = (s + FLUX_BLOCK).min(n);
+        flux_block::<V, DIAG>(&to[s..e], &from[s..e], k, &mut out[s..e]);
+        s = e;
+    }
+}
+
+/// Edges per [`flux_block`] (a multiple of every lane count).
+const FLUX_BLOCK: usize = 128;
+
+/// [`flux_row`] on at most [`FLUX_BLOCK`] edges, in two loops: `∇` and `(∇/κ)²` into L1
+/// buffers, then the exp and the products. The per-lane operations are the same; splitting
+/// the long dependency chain lets the CPU overlap more vectors.
+#[inline(always)]
+fn flux_block<V: Lanes, const DIAG: bool>(
+    to: &[f64],
+    from: &[f64],
+    k: &FluxConsts,
+    out: &mut [f64],
+) {
+    let n = out.len();
+    debug_assert!(n <= FLUX_BLOCK);
     let (to, from) = (&to[..n], &from[..n]);
     let main = n - n % V::N;
     let (kv, iv, hv, lim) = (
@@ -588,23 +733,53 @@ fn flux_row<V: Lanes, const DIAG: bool>(to: &[f64], from: &[f64], k: &FluxConsts
         V::splat(k.diag),
         V::splat(EXP_NEG_MAX),
     );
+    let small = V::splat(EXP_NEG_SMALL);
+    // Not initialised: the first loop writes every `gbuf[..main]`, and `ybuf` where `∇` is not
+    // all +0, which is where the second loop reads it.
+    let mut gbuf = std::mem::MaybeUninit::<[f64; FLUX_BLOCK]>::uninit();
+    let mut ybuf = std::mem::MaybeUninit::<[f64; FLUX_BLOCK]>::uninit();
+    let (gp, yp) = (
+        gbuf.as_mut_ptr().cast::<f64>(),
+        ybuf.as_mut_ptr().cast::<f64>(),
+    );
     let mut i = 0;
     while i < main {
-        // SAFETY: i + V::N ≤ n, and all three slices have n elements.
-        let g = unsafe { V::load(to.as_ptr().add(i)).sub(V::load(from.as_ptr().add(i))) };
+        // SAFETY: i + V::N ≤ n ≤ FLUX_BLOCK, and all slices and buffers have ≥ n elements.
+        unsafe {
+            let g = V::load(to.as_ptr().add(i)).sub(V::load(from.as_ptr().add(i)));
+            g.store(gp.add(i));
+            if !g.all_pos_zero() {
+                let q = if k.markstein {
+                    let q0 = g.mul(iv);
+                    q0.fnma(kv, g).fma(iv, q0)
+                } else {
+                    g.div(kv)
+                };
+                q.mul(q).store(yp.add(i));
+            }
+        }
+        i += V::N;
+    }
+    let mut i = 0;
+    while i < main {
+        // SAFETY: as above.
+        let g = unsafe { V::load(gp.add(i)) };
         if g.all_pos_zero() {
             // SAFETY: as above.
             unsafe { V::splat(0.0).store(out.as_mut_ptr().add(i)) };
             i += V::N;
             continue;
         }
-        let q = if k.markstein {
-            let q0 = g.mul(iv);
-            q0.fnma(kv, g).fma(iv, q0)
-        } else {
-            g.div(kv)
-        };
-        let y = q.mul(q);
+        // SAFETY: as above.
+        let y = unsafe { V::load(yp.add(i)) };
+        if y.not_le_mask(small) == 0 {
+            let c = exp_neg_small(y);
+            let f = if DIAG { hv.mul(c) } else { c };
+            // SAFETY: as above.
+            unsafe { f.mul(g).store(out.as_mut_ptr().add(i)) };
+            i += V::N;
+            continue;
+        }
         let c = exp_neg(y.min(lim));
         let f = if DIAG { hv.mul(c) } else { c };
         // SAFETY: as above.
@@ -685,6 +860,25 @@ fn exp_neg<V: Lanes>(y: V) -> V {
     let em1 = rn.mul(rn).fms(p, rn);
     let (hi, lo) = (t.lookup(&EXP2_HI), t.lookup(&EXP2_LO));
     hi.add(hi.fma(em1, lo)).add_exponent(t)
+}
+
+/// Up to here [`exp_neg`]'s `k` is 0 (`y·16/ln2 < ½`), see [`exp_neg_small`].
+const EXP_NEG_SMALL: f64 = 0.0216;
+const _: () = assert!(EXP_NEG_SMALL * 23.083120654223414 < 0.5); // 16/ln2, as in exp_neg
+
+/// [`exp_neg`] for `0 ≤ y ≤` [`EXP_NEG_SMALL`], with the same bits: there `t` rounds to
+/// `SHIFT`, so `k = 0`, `rn = y` exactly, the table gives `1 + 0` and the exponent is unchanged;
+/// `1 + RN(1·em1 + 0)` is `1 + em1`.
+#[inline(always)]
+fn exp_neg_small<V: Lanes>(y: V) -> V {
+    let rn = y;
+    let mut p = rn.fma(V::splat(-1.0 / 5040.0), V::splat(1.0 / 720.0));
+    p = rn.fma(p, V::splat(-1.0 / 120.0));
+    p = rn.fma(p, V::splat(1.0 / 24.0));
+    p = rn.fma(p, V::splat(-1.0 / 6.0));
+    p = rn.fma(p, V::splat(0.5));
+    let em1 = rn.mul(rn).fms(p, rn);
+    V::splat(1.0).add(em1)
 }
 
 /// `RN(2^(j/16))` and `RN(2^(j/16) − RN(2^(j/16)))`, j = 0..16 (computed with 60 digits).
@@ -1034,6 +1228,23 @@ mod tests {
         }
         assert!(worst <= 1, "worst {worst} ulp against the library exp");
         assert_eq!(exp_fast(0.0), 1.0);
+    }
+
+    #[test]
+    fn exp_neg_small_is_exp_neg() {
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let mut ys: Vec<f64> = (0..200_000)
+            .map(|_| rng.random::<f64>() * EXP_NEG_SMALL)
+            .collect();
+        ys.extend([0.0, 1e-300, 5e-324, 1e-17, EXP_NEG_SMALL]);
+        ys.extend((1..2000).map(|i| EXP_NEG_SMALL * (1.0 - f64::EPSILON * i as f64)));
+        for y in ys {
+            assert_eq!(
+                exp_neg_small(y).to_bits(),
+                exp_neg(y).to_bits(),
+                "y = {y:e}"
+            );
+        }
     }
 
     #[test]
