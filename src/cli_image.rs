@@ -13,7 +13,7 @@ use vistir::imgproc::clahe::{ClaheParams, clahe_u8, clahe_u16};
 use vistir::imgproc::resize::resize_cubic_u8;
 use vistir::imgproc::warp::Interpolation;
 use vistir::imgproc::{Gray, GrayU8};
-use vistir::io::image::{ImageFileError, read_gray_u8, read_gray_u16, write_png_u8, write_png_u16};
+use vistir::io::image::{GrayImage, read_gray, read_gray_u8, write_png_u8, write_png_u16};
 use vistir::scenario::Scenario;
 
 use crate::{Failure, input_error};
@@ -111,14 +111,6 @@ fn read_input(path: &Path) -> Result<GrayU8, Failure> {
     read_gray_u8(path).map_err(input_error)
 }
 
-fn is_16_bit(path: &Path) -> Result<bool, Failure> {
-    match read_gray_u8(path) {
-        Ok(_) => Ok(false),
-        Err(ImageFileError::WrongType { found, .. }) if found.contains("16") => Ok(true),
-        Err(e) => Err(input_error(e)),
-    }
-}
-
 pub fn run_image(action: ImageAction) -> Result<(), Failure> {
     match action {
         ImageAction::Clahe {
@@ -132,20 +124,22 @@ pub fn run_image(action: ImageAction) -> Result<(), Failure> {
                 tiles_x: tiles.0,
                 tiles_y: tiles.1,
             };
-            if is_16_bit(&input)? {
-                let src = read_gray_u16(&input).map_err(input_error)?;
-                let mut dst = Gray::new(0, 0);
-                clahe_u16(&src, &params, &mut dst)
-                    .with_context(|| input.display().to_string())
-                    .map_err(input_error)?;
-                write_png_u16(&output, &dst)?;
-            } else {
-                let src = read_input(&input)?;
-                let mut dst = Gray::new(0, 0);
-                clahe_u8(&src, &params, &mut dst)
-                    .with_context(|| input.display().to_string())
-                    .map_err(input_error)?;
-                write_png_u8(&output, &dst)?;
+            // One decode decides the depth and gives the pixels.
+            match read_gray(&input).map_err(input_error)? {
+                GrayImage::U16(src) => {
+                    let mut dst = Gray::new(0, 0);
+                    clahe_u16(&src, &params, &mut dst)
+                        .with_context(|| input.display().to_string())
+                        .map_err(input_error)?;
+                    write_png_u16(&output, &dst)?;
+                }
+                GrayImage::U8(src) => {
+                    let mut dst = Gray::new(0, 0);
+                    clahe_u8(&src, &params, &mut dst)
+                        .with_context(|| input.display().to_string())
+                        .map_err(input_error)?;
+                    write_png_u8(&output, &dst)?;
+                }
             }
             Ok(())
         }

@@ -28,6 +28,20 @@ fn render(k: &Intrinsics, vis_from_cam: &Matrix3<f64>, texture: f64) -> GrayU8 {
     })
 }
 
+/// The synthetic pair as the 15m-range cameras see it, with their registration.
+fn synthetic_pair() -> (GrayU8, GrayU8, Registration) {
+    let s = Scenario::builtin("15m-range").unwrap();
+    let (kv, kt) = (s.cameras.vis.intrinsics(), s.cameras.tir.intrinsics());
+    let vis = render(&kv, &Matrix3::identity(), 1.0);
+    let tir = render(&kt, &s.cameras.tir_mounting.vis_from_tir(), 0.4);
+    let reg = Registration {
+        vis_width: 1024,
+        vis_height: 1024,
+        vis_from_tir: s.cameras.vis_from_tir_homography(),
+    };
+    (vis, tir, reg)
+}
+
 fn iou(a: &GrayU8, b: &GrayU8) -> f64 {
     let (mut inter, mut union) = (0usize, 0usize);
     for (&p, &q) in a.data().iter().zip(b.data()) {
@@ -42,15 +56,7 @@ fn iou(a: &GrayU8, b: &GrayU8) -> f64 {
 #[test]
 fn a_frame_pair_becomes_four_registered_streams() {
     const MASK_IOU_MIN: f64 = 0.95;
-    let s = Scenario::builtin("15m-range").unwrap();
-    let (kv, kt) = (s.cameras.vis.intrinsics(), s.cameras.tir.intrinsics());
-    let vis = render(&kv, &Matrix3::identity(), 1.0);
-    let tir = render(&kt, &s.cameras.tir_mounting.vis_from_tir(), 0.4);
-    let reg = Registration {
-        vis_width: 1024,
-        vis_height: 1024,
-        vis_from_tir: s.cameras.vis_from_tir_homography(),
-    };
+    let (vis, tir, reg) = synthetic_pair();
     let params = PreprocessParams::default();
     let out = preprocess_pair(&vis, &tir, &reg, &params).unwrap();
     for (name, img) in [
@@ -87,15 +93,7 @@ fn a_frame_pair_becomes_four_registered_streams() {
 /// review the images. Golden fusions of rendered frames join these once rendering exists.
 #[test]
 fn synthetic_pair_matches_its_golden_streams() {
-    let s = Scenario::builtin("15m-range").unwrap();
-    let (kv, kt) = (s.cameras.vis.intrinsics(), s.cameras.tir.intrinsics());
-    let vis = render(&kv, &Matrix3::identity(), 1.0);
-    let tir = render(&kt, &s.cameras.tir_mounting.vis_from_tir(), 0.4);
-    let reg = Registration {
-        vis_width: 1024,
-        vis_height: 1024,
-        vis_from_tir: s.cameras.vis_from_tir_homography(),
-    };
+    let (vis, tir, reg) = synthetic_pair();
     let out = preprocess_pair(&vis, &tir, &reg, &PreprocessParams::default()).unwrap();
     let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("golden/regression/pipeline");
     let update = std::env::var("UPDATE_GOLDEN").is_ok_and(|v| v == "1");

@@ -65,40 +65,70 @@ fn colour_name(img: &image::DynamicImage) -> String {
     format!("{human} ({c:?})")
 }
 
-/// Reads an 8-bit single-channel image. RGB, alpha and 16-bit files are refused, naming what
-/// they are.
-pub fn read_gray_u8(path: &Path) -> Result<GrayU8, ImageFileError> {
+/// A decoded single-channel image of either depth.
+#[derive(Clone, Debug, PartialEq)]
+pub enum GrayImage {
+    U8(GrayU8),
+    U16(GrayU16),
+}
+
+/// Reads an 8- or 16-bit single-channel image, decoding the file once. RGB and alpha files are
+/// refused, naming what they are.
+pub fn read_gray(path: &Path) -> Result<GrayImage, ImageFileError> {
+    let wrap = |w: u32, h: u32| (w as usize, h as usize);
     match decode(path)? {
         image::DynamicImage::ImageLuma8(img) => {
-            let (w, h) = (img.width() as usize, img.height() as usize);
-            Ok(
+            let (w, h) = wrap(img.width(), img.height());
+            Ok(GrayImage::U8(
                 Gray::from_vec(w, h, img.into_raw(), "decoded image")
                     .expect("the decoder sized it"),
-            )
+            ))
+        }
+        image::DynamicImage::ImageLuma16(img) => {
+            let (w, h) = wrap(img.width(), img.height());
+            Ok(GrayImage::U16(
+                Gray::from_vec(w, h, img.into_raw(), "decoded image")
+                    .expect("the decoder sized it"),
+            ))
         }
         other => Err(ImageFileError::WrongType {
             path: path.to_path_buf(),
             found: colour_name(&other),
-            wanted: "8-bit grey (L8)",
+            wanted: "8- or 16-bit grey (L8 or L16)",
         }),
+    }
+}
+
+fn wrong_depth(path: &Path, found: &str, wanted: &'static str) -> ImageFileError {
+    ImageFileError::WrongType {
+        path: path.to_path_buf(),
+        found: found.into(),
+        wanted,
+    }
+}
+
+/// Reads an 8-bit single-channel image. RGB, alpha and 16-bit files are refused, naming what
+/// they are.
+pub fn read_gray_u8(path: &Path) -> Result<GrayU8, ImageFileError> {
+    match read_gray(path) {
+        Ok(GrayImage::U8(img)) => Ok(img),
+        Ok(GrayImage::U16(_)) => Err(wrong_depth(path, "16-bit grey (L16)", "8-bit grey (L8)")),
+        Err(ImageFileError::WrongType { found, .. }) => {
+            Err(wrong_depth(path, &found, "8-bit grey (L8)"))
+        }
+        Err(e) => Err(e),
     }
 }
 
 /// Reads a 16-bit single-channel image.
 pub fn read_gray_u16(path: &Path) -> Result<GrayU16, ImageFileError> {
-    match decode(path)? {
-        image::DynamicImage::ImageLuma16(img) => {
-            let (w, h) = (img.width() as usize, img.height() as usize);
-            Ok(
-                Gray::from_vec(w, h, img.into_raw(), "decoded image")
-                    .expect("the decoder sized it"),
-            )
+    match read_gray(path) {
+        Ok(GrayImage::U16(img)) => Ok(img),
+        Ok(GrayImage::U8(_)) => Err(wrong_depth(path, "8-bit grey (L8)", "16-bit grey (L16)")),
+        Err(ImageFileError::WrongType { found, .. }) => {
+            Err(wrong_depth(path, &found, "16-bit grey (L16)"))
         }
-        other => Err(ImageFileError::WrongType {
-            path: path.to_path_buf(),
-            found: colour_name(&other),
-            wanted: "16-bit grey (L16)",
-        }),
+        Err(e) => Err(e),
     }
 }
 
