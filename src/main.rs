@@ -215,10 +215,17 @@ fn range_extent(truth: &TruthSeries) -> (f64, f64) {
         })
 }
 
-fn create(path: &Path) -> anyhow::Result<BufWriter<std::fs::File>> {
-    Ok(BufWriter::new(
-        std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?,
-    ))
+/// Writes one output file through a buffer, flushing it so a late write error is not lost.
+fn write_file(
+    path: &Path,
+    write: impl FnOnce(&mut BufWriter<std::fs::File>) -> std::io::Result<()>,
+) -> anyhow::Result<()> {
+    let file =
+        std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?;
+    let mut w = BufWriter::new(file);
+    write(&mut w)
+        .and_then(|()| w.flush())
+        .with_context(|| format!("writing {}", path.display()))
 }
 
 fn write_truth_folder(
@@ -227,21 +234,18 @@ fn write_truth_folder(
     dir: &StagedDir,
     plots: bool,
 ) -> anyhow::Result<()> {
-    let mut f = create(&dir.join("truth.tum"))?;
-    tum::write_tum(
-        &mut f,
-        truth.frames.iter().map(|t| (t.t, t.target_from_cam)),
-    )?;
-    f.flush()?;
-    let mut f = create(&dir.join("truth.csv"))?;
-    csv::write_truth_csv(&mut f, &truth.frames)?;
-    f.flush()?;
+    write_file(&dir.join("truth.tum"), |w| {
+        tum::write_tum(w, truth.frames.iter().map(|t| (t.t, t.target_from_cam)))
+    })?;
+    write_file(&dir.join("truth.csv"), |w| {
+        csv::write_truth_csv(w, &truth.frames)
+    })?;
     let true_imu = truth.imu();
     let measured =
         ImuSimulator::new(s.imu.clone(), s.timing.imu_rate_hz, s.seeds.imu).measure_all(&true_imu);
-    let mut f = create(&dir.join("imu.csv"))?;
-    csv::write_imu_csv(&mut f, &measured, &true_imu)?;
-    f.flush()?;
+    write_file(&dir.join("imu.csv"), |w| {
+        csv::write_imu_csv(w, &measured, &true_imu)
+    })?;
     std::fs::write(dir.join("scenario.toml"), toml::to_string_pretty(s)?)?;
     let (lo, hi) = range_extent(truth);
     let lit: f64 =
