@@ -277,42 +277,46 @@ fn write_plots(s: &Scenario, truth: &TruthSeries, dir: &StagedDir) -> anyhow::Re
     // Plotted as (y, z, x): a cyclic permutation, so the picture stays right-handed with z up.
     // One point per image frame (10 s): smooth lines (plotters strokes each segment on its
     // own, so 1 s segments render ragged) and small SVGs.
+    let yzx = |p: nalgebra::Vector3<f64>| [p.y, p.z, p.x];
     let hill: Vec<[f64; 3]> = truth
         .frames
         .iter()
-        .map(|x| {
-            let p = x.hill_position.raw();
-            [p.y, p.z, p.x]
-        })
+        .map(|f| yzx(f.hill_position.raw()))
         .collect();
-    plot_trajectory_3d(
-        &dir.join("trajectory_hill"),
-        &format!("{}: inspector in the Hill frame", s.name),
-        ["y along-track", "z orbit normal", "x radial"],
-        &[Line3 {
-            label: "inspector",
-            points: &hill,
-            color: BLUE,
-        }],
-    )?;
     let body: Vec<[f64; 3]> = truth
         .frames
         .iter()
-        .map(|x| {
-            let p = x.target_from_cam.translation().raw();
-            [p.y, p.z, p.x]
-        })
+        .map(|f| yzx(f.target_from_cam.translation().raw()))
         .collect();
-    plot_trajectory_3d(
-        &dir.join("trajectory_target"),
-        &format!("{}: camera in the target body frame", s.name),
-        ["y", "z", "x"],
-        &[Line3 {
-            label: "camera",
-            points: &body,
-            color: RED,
-        }],
-    )?;
+    for (stem, title, axes, label, points, color) in [
+        (
+            "trajectory_hill",
+            "inspector in the Hill frame",
+            ["y along-track", "z orbit normal", "x radial"],
+            "inspector",
+            &hill,
+            BLUE,
+        ),
+        (
+            "trajectory_target",
+            "camera in the target body frame",
+            ["y", "z", "x"],
+            "camera",
+            &body,
+            RED,
+        ),
+    ] {
+        plot_trajectory_3d(
+            &dir.join(stem),
+            &format!("{}: {title}", s.name),
+            axes,
+            &[Line3 {
+                label,
+                points,
+                color,
+            }],
+        )?;
+    }
     let range: Vec<(f64, f64)> = truth
         .frames
         .iter()
