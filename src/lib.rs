@@ -19,6 +19,7 @@ pub mod imgproc;
 pub mod imu;
 pub mod io;
 pub mod orbit;
+pub mod render;
 pub mod report;
 pub mod scenario;
 
