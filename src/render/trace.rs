@@ -1,0 +1,323 @@
+//! The camera side of the ray tracer: one scene (a target and its hierarchy), pinhole views,
+//! jittered supersampling, and a parallel loop over tiles whose result does not depend on the
+//! number of threads.
+//!
+//! **Sampling.** Each pixel takes `samples_per_pixel` camera rays through jittered positions in
+//! its footprint (a box filter of one pixel): a jittered `m × m` grid when the count is a square,
+//! otherwise `n`-rooks strata. Every random number is a hash of (seed, pixel, sample,
+//! dimension), so any tile may be traced by any thread in any order and the image is the same.
+//! **Culling.** Rays outside the projection of the target's bounding box are not traced.
+
+use nalgebra::{Isometry3, Vector3};
+use rayon::prelude::*;
+
+use super::bvh::{Bvh, Ray};
+use super::mesh::TargetModel;
+use crate::camera::Intrinsics;
+use crate::frames::{Cam, Pose, Target};
+use crate::imgproc::image::GrayF32;
+
+/// Side of the square tiles handed to threads, px.
+pub const TILE: usize = 32;
+
+/// A target ready to be traced.
+#[derive(Clone, Debug)]
+pub struct Scene {
+    pub target: TargetModel,
+    pub bvh: Bvh,
+    /// Unit outward normal of each triangle.
+    normals: Vec<Vector3<f64>>,
+}
+
+impl Scene {
+    pub fn new(target: TargetModel) -> Self {
+        let bvh = Bvh::build(&target.mesh);
+        let normals = (0..target.mesh.triangles.len())
+            .map(|i| target.mesh.normal(i))
+            .collect();
+        Self {
+            target,
+            bvh,
+            normals,
+        }
+    }
+
+    pub fn normal(&self, triangle: usize) -> Vector3<f64> {
+        self.normals[triangle]
+    }
+
+    /// Whether anything of the target lies between `point` (offset off its surface along
+    /// `normal`) and direction `dir` to infinity.
+    pub fn shadowed(
+        &self,
+        point: &Vector3<f64>,
+        normal: &Vector3<f64>,
+        dir: &Vector3<f64>,
+    ) -> bool {
+        let o = point + normal * SHADOW_OFFSET_M;
+        self.bvh.occluded(&Ray {
+            origin: [o.x as f32, o.y as f32, o.z as f32],
+            dir: [dir.x as f32, dir.y as f32, dir.z as f32],
+            t_min: 0.0,
+            t_max: f32::INFINITY,
+        })
+    }
+}
+
+/// How far a shadow ray starts off the surface, m: above `f32` rounding at 10 m from the origin
+/// (≈1 µm) with margin, below any feature of the model.
+pub const SHADOW_OFFSET_M: f64 = 2e-4;
+
+/// A pinhole camera placed in the target's frame.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct View {
+    pub intrinsics: Intrinsics,
+    pub target_from_cam: Pose<Target, Cam>,
+}
+
+/// Samples per pixel and the seed of the jitter (and of every per-sample random choice).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Sampling {
+    pub samples_per_pixel: u32,
+    pub seed: u64,
+}
+
+impl Default for Sampling {
+    fn default() -> Self {
+        Self {
+            samples_per_pixel: 1,
+            seed: 0,
+        }
+    }
+}
+
+/// What a camera sample hit.
+#[derive(Clone, Copy, Debug)]
+pub struct SurfaceHit {
+    pub triangle: usize,
+    pub material: usize,
+    pub part: usize,
+    /// Target frame, m.
+    pub point: Vector3<f64>,
+    /// Unit outward normal, target frame.
+    pub normal: Vector3<f64>,
+    /// Unit vector from the point towards the camera, target frame.
+    pub to_camera: Vector3<f64>,
+}
+
+/// Counter-based random numbers for one sample: a stream of uniforms in [0, 1) that depends
+/// only on (seed, pixel, sample).
+#[derive(Clone, Copy, Debug)]
+pub struct SampleRng {
+    state: u64,
+}
+
+fn mix64(mut z: u64) -> u64 {
+    // SplitMix64's finaliser.
+    z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+    z ^ (z >> 31)
+}
+
+impl SampleRng {
+    pub fn new(seed: u64, pixel: u64, sample: u64) -> Self {
+        Self {
+            state: mix64(
+                mix64(seed ^ 0x5eed_0f_u64.rotate_left(40))
+                    ^ mix64(pixel.wrapping_add(1))
+                    ^ sample.wrapping_mul(0x9e37_79b9_7f4a_7c15),
+            ),
+        }
+    }
+
+    /// The next uniform number in [0, 1).
+    pub fn uniform(&mut self) -> f64 {
+        self.state = self.state.wrapping_add(0x9e37_79b9_7f4a_7c15);
+        (mix64(self.state) >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
+    }
+}
+
+/// A traced image: mean radiance per pixel and the fraction of its samples that hit the target.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Traced {
+    pub radiance: GrayF32,
+    pub coverage: GrayF32,
+}
+
+/// The pixel rectangle `[x0, x1) × [y0, y1)` that can see the target, or the whole image.
+fn target_rect(scene: &Scene, view: &View) -> (usize, usize, usize, usize) {
+    let k = &view.intrinsics;
+    let full = (0, 0, k.width as usize, k.height as usize);
+    let Some((lo, hi)) = scene.target.mesh.bounds() else {
+        return (0, 0, 0, 0);
+    };
+    let cam_from_target = view.target_from_cam.inverse().isometry();
+    let (mut u0, mut v0, mut u1, mut v1) = (
+        f64::INFINITY,
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+        f64::NEG_INFINITY,
+    );
+    for i in 0..8 {
+        let p = nalgebra::Point3::new(
+            if i & 1 == 0 { lo[0] } else { hi[0] } as f64,
+            if i & 2 == 0 { lo[1] } else { hi[1] } as f64,
+            if i & 4 == 0 { lo[2] } else { hi[2] } as f64,
+        );
+        let c = cam_from_target * p;
+        if c.z <= 1e-6 {
+            return full;
+        }
+        let (u, v) = k.project(&c.coords);
+        u0 = u0.min(u);
+        v0 = v0.min(v);
+        u1 = u1.max(u);
+        v1 = v1.max(v);
+    }
+    let clamp = |x: f64, n: u32| x.clamp(0.0, n as f64) as usize;
+    // One pixel of margin each side for the jitter (±0.5 px) and rounding.
+    let (x0, y0) = (
+        clamp(u0.floor() - 1.0, k.width),
+        clamp(v0.floor() - 1.0, k.height),
+    );
+    let (x1, y1) = (
+        clamp(u1.ceil() + 2.0, k.width),
+        clamp(v1.ceil() + 2.0, k.height),
+    );
+    if x0 >= x1 || y0 >= y1 {
+        return (0, 0, 0, 0);
+    }
+    (x0, y0, x1, y1)
+}
+
+/// Sub-pixel offset in [−½, ½)² of sample `s` of `n`.
+fn jitter(s: u32, n: u32, rng: &mut SampleRng, rooks: &[u32]) -> (f64, f64) {
+    let (a, b) = (rng.uniform(), rng.uniform());
+    let m = (n as f64).sqrt().round() as u32;
+    if m * m == n {
+        let (i, j) = (s % m, s / m);
+        (
+            (i as f64 + a) / m as f64 - 0.5,
+            (j as f64 + b) / m as f64 - 0.5,
+        )
+    } else {
+        (
+            (s as f64 + a) / n as f64 - 0.5,
+            (rooks[s as usize] as f64 + b) / n as f64 - 0.5,
+        )
+    }
+}
+
+/// Traces `view` with `shade(hit, rng)` giving the radiance a sample carries back.
+pub fn trace<F>(scene: &Scene, view: &View, sampling: &Sampling, shade: F) -> Traced
+where
+    F: Fn(&SurfaceHit, &mut SampleRng) -> f32 + Sync,
+{
+    let k = view.intrinsics;
+    let (w, h) = (k.width as usize, k.height as usize);
+    let n = sampling.samples_per_pixel.max(1);
+    let iso: Isometry3<f64> = view.target_from_cam.isometry();
+    let origin = iso.translation.vector;
+    let rot = iso.rotation.to_rotation_matrix().into_inner();
+    let (x0, y0, x1, y1) = target_rect(scene, view);
+    let tiles: Vec<(usize, usize)> = (y0..y1)
+        .step_by(TILE)
+        .flat_map(|ty| (x0..x1).step_by(TILE).map(move |tx| (tx, ty)))
+        .collect();
+    let traced: Vec<(usize, usize, Vec<f32>, Vec<f32>)> = tiles
+        .par_iter()
+        .map(|&(tx, ty)| {
+            let (tw, th) = ((x1 - tx).min(TILE), (y1 - ty).min(TILE));
+            let mut rad = vec![0f32; tw * th];
+            let mut cov = vec![0f32; tw * th];
+            let mut rooks = vec![0u32; n as usize];
+            for yy in 0..th {
+                for xx in 0..tw {
+                    let (x, y) = (tx + xx, ty + yy);
+                    let pixel = (y * w + x) as u64;
+                    if n > 1 {
+                        // A per-pixel permutation for the n-rooks strata (Fisher–Yates).
+                        let mut prng = SampleRng::new(sampling.seed, pixel, u64::MAX);
+                        for (i, r) in rooks.iter_mut().enumerate() {
+                            *r = i as u32;
+                        }
+                        for i in (1..n as usize).rev() {
+                            let j = (prng.uniform() * (i + 1) as f64) as usize;
+                            rooks.swap(i, j.min(i));
+                        }
+                    }
+                    let (mut sum, mut hits) = (0f64, 0u32);
+                    for s in 0..n {
+                        let mut rng = SampleRng::new(sampling.seed, pixel, s as u64);
+                        let (du, dv) = jitter(s, n, &mut rng, &rooks);
+                        let d_cam = Vector3::new(
+                            (x as f64 + du - k.cx) / k.fx,
+                            (y as f64 + dv - k.cy) / k.fy,
+                            1.0,
+                        );
+                        let d = (rot * d_cam).normalize();
+                        let ray = Ray {
+                            origin: [origin.x as f32, origin.y as f32, origin.z as f32],
+                            dir: [d.x as f32, d.y as f32, d.z as f32],
+                            t_min: 0.0,
+                            t_max: f32::INFINITY,
+                        };
+                        if let Some(hit) = scene.bvh.closest(&ray) {
+                            let tri = hit.triangle as usize;
+                            let t = &scene.target.mesh.triangles[tri];
+                            let surface = SurfaceHit {
+                                triangle: tri,
+                                material: t.material as usize,
+                                part: t.part as usize,
+                                point: origin + d * hit.t as f64,
+                                normal: scene.normals[tri],
+                                to_camera: -d,
+                            };
+                            sum += shade(&surface, &mut rng) as f64;
+                            hits += 1;
+                        }
+                    }
+                    rad[yy * tw + xx] = (sum / n as f64) as f32;
+                    cov[yy * tw + xx] = hits as f32 / n as f32;
+                }
+            }
+            (tx, ty, rad, cov)
+        })
+        .collect();
+    let mut radiance = GrayF32::new(w, h);
+    let mut coverage = GrayF32::new(w, h);
+    for (tx, ty, rad, cov) in traced {
+        let tw = (x1 - tx).min(TILE);
+        for (yy, (rrow, crow)) in rad.chunks(tw).zip(cov.chunks(tw)).enumerate() {
+            let start = (ty + yy) * w + tx;
+            radiance.data_mut()[start..start + tw].copy_from_slice(rrow);
+            coverage.data_mut()[start..start + tw].copy_from_slice(crow);
+        }
+    }
+    Traced { radiance, coverage }
+}
+
+impl View {
+    /// A camera at `eye` (target frame) looking at `at`, with `down` (roughly) towards the
+    /// image's bottom: OpenCV axes, z along the boresight, y down, x = y × z.
+    pub fn look_at(
+        intrinsics: Intrinsics,
+        eye: Vector3<f64>,
+        at: Vector3<f64>,
+        down: Vector3<f64>,
+    ) -> Self {
+        let z = (at - eye).normalize();
+        let y = (down - z * z.dot(&down)).normalize();
+        let x = y.cross(&z);
+        let r = nalgebra::Matrix3::from_columns(&[x, y, z]);
+        let iso = Isometry3::from_parts(
+            nalgebra::Translation3::from(eye),
+            nalgebra::UnitQuaternion::from_matrix(&r),
+        );
+        Self {
+            intrinsics,
+            target_from_cam: Pose::from_isometry_unchecked(iso),
+        }
+    }
+}

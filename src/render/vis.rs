@@ -1,0 +1,172 @@
+//! What the VIS camera sees: band-integrated solar radiance reflected by the target, in
+//! W/(m²·sr), before any sensor effect.
+//!
+//! **Light.** The Sun is a distant source of irradiance `S·f` (`f` the lit fraction of its disc,
+//! from the truth's eclipse model) from direction `ŝ`; with a nonzero angular radius each sample
+//! aims its shadow ray at a random point of the disc, so shadow edges are soft and the
+//! penumbra width is right. The Earth's reflected sunlight comes from [`super::earth`] as
+//! irradiance on the surface's normal, shadowed by one ray towards the albedo-weighted mean
+//! direction of the sunlit Earth (a single-direction visibility for an extended source: exact
+//! on surfaces that see the whole cap, approximate in concave corners). The Earth is never drawn.
+//! **Fully lit** replaces both with the Sun's irradiance arriving from the camera itself: no
+//! shadow can be seen, and eclipse does not apply.
+//!
+//! **Reflection.** Lambertian `ρ_d/π` plus a GGX microfacet lobe with Schlick's Fresnel and the
+//! separable Smith shadowing term: `F·D·G / (4·(n·l)(n·v))`, for the Sun only (the Earth's light
+//! is treated as diffuse).
+
+use nalgebra::Vector3;
+
+use super::earth::{EarthIrradianceMap, EarthLight, EarthParams};
+use super::mesh::VisOptics;
+use super::trace::{SampleRng, Sampling, Scene, SurfaceHit, Traced, View, trace};
+use crate::scenario::Truth;
+
+/// The Sun's angular radius seen from 1 au, rad (0.2666°).
+pub const SUN_ANGULAR_RADIUS_RAD: f64 = 4.653e-3;
+
+/// The Earth's reflected light, ready for per-pixel lookups.
+#[derive(Clone, Debug)]
+pub struct EarthAlbedo {
+    pub map: EarthIrradianceMap,
+    /// Where the shadow ray for it points (unit, target frame).
+    pub direction: Vector3<f64>,
+}
+
+/// Where light comes from.
+#[derive(Clone, Debug)]
+pub enum VisLight {
+    Natural {
+        /// Unit vector towards the Sun, target frame.
+        sun_dir: Vector3<f64>,
+        /// `S·f`, W/m².
+        sun_irradiance_w_m2: f64,
+        /// 0 for hard shadows.
+        sun_angular_radius_rad: f64,
+        earth: Option<EarthAlbedo>,
+    },
+    /// The Sun's irradiance arriving from the camera, no shadows, no eclipse.
+    FullyLit { irradiance_w_m2: f64 },
+}
+
+/// Normal grid of the albedo map: 48 × 96 cells (3.75°), within 3e-4 of the direct quadrature
+/// (`earth::tests`).
+const ALBEDO_MAP_CELLS: (usize, usize) = (48, 96);
+
+impl VisLight {
+    /// The natural light of one truth frame, for a target at `distance_m` from the Earth's
+    /// centre.
+    pub fn natural(truth: &Truth, distance_m: f64, earth: &EarthParams) -> Self {
+        let sun_dir = truth.sun_target.raw().normalize();
+        let earth_dir = truth.earth_target.raw().normalize();
+        let light = EarthLight::new(
+            &earth_dir,
+            &sun_dir,
+            distance_m,
+            earth,
+            super::earth::DEFAULT_RINGS,
+        );
+        let albedo = light.albedo_direction().map(|direction| EarthAlbedo {
+            map: super::earth::EarthIrradianceMap::new(
+                &light,
+                ALBEDO_MAP_CELLS.0,
+                ALBEDO_MAP_CELLS.1,
+            ),
+            direction,
+        });
+        Self::Natural {
+            sun_dir,
+            sun_irradiance_w_m2: earth.solar_constant_w_m2 * truth.lit_fraction,
+            sun_angular_radius_rad: SUN_ANGULAR_RADIUS_RAD,
+            earth: (earth.albedo > 0.0).then_some(albedo).flatten(),
+        }
+    }
+}
+
+/// Schlick's Fresnel reflectance.
+fn fresnel(f0: f64, cos: f64) -> f64 {
+    f0 + (1.0 - f0) * (1.0 - cos).clamp(0.0, 1.0).powi(5)
+}
+
+/// Smith's masking for GGX, one direction.
+fn smith_g1(alpha2: f64, cos: f64) -> f64 {
+    2.0 * cos / (cos + (alpha2 + (1.0 - alpha2) * cos * cos).sqrt())
+}
+
+/// The BRDF (1/sr) for light from `l` seen from `v` on a surface of normal `n`, all unit.
+pub fn brdf(optics: &VisOptics, n: &Vector3<f64>, l: &Vector3<f64>, v: &Vector3<f64>) -> f64 {
+    let (nl, nv) = (n.dot(l), n.dot(v));
+    if nl <= 0.0 || nv <= 0.0 {
+        return 0.0;
+    }
+    let diffuse = optics.diffuse / std::f64::consts::PI;
+    if optics.specular <= 0.0 {
+        return diffuse;
+    }
+    let h = (l + v).normalize();
+    let nh = n.dot(&h).max(0.0);
+    let alpha2 = (optics.roughness * optics.roughness).max(1e-8);
+    let denom = nh * nh * (alpha2 - 1.0) + 1.0;
+    let d = alpha2 / (std::f64::consts::PI * denom * denom);
+    let g = smith_g1(alpha2, nl) * smith_g1(alpha2, nv);
+    diffuse + fresnel(optics.specular, v.dot(&h)) * d * g / (4.0 * nl * nv)
+}
+
+/// A direction within the cone of half-angle `radius` about unit `axis`, uniform in solid angle.
+fn in_cone(axis: &Vector3<f64>, radius: f64, rng: &mut SampleRng) -> Vector3<f64> {
+    if radius <= 0.0 {
+        return *axis;
+    }
+    let cos_max = radius.cos();
+    let cos = 1.0 - rng.uniform() * (1.0 - cos_max);
+    let sin = (1.0 - cos * cos).max(0.0).sqrt();
+    let phi = std::f64::consts::TAU * rng.uniform();
+    let helper = if axis.x.abs() < 0.9 {
+        Vector3::x()
+    } else {
+        Vector3::y()
+    };
+    let u = axis.cross(&helper).normalize();
+    let w = axis.cross(&u);
+    cos * axis + sin * (phi.cos() * u + phi.sin() * w)
+}
+
+/// Radiance (W/(m²·sr)) leaving a surface point towards the camera.
+pub fn radiance(scene: &Scene, light: &VisLight, hit: &SurfaceHit, rng: &mut SampleRng) -> f32 {
+    let optics = &scene.target.materials[hit.material].vis;
+    let (n, v) = (&hit.normal, &hit.to_camera);
+    match light {
+        VisLight::FullyLit { irradiance_w_m2 } => {
+            (irradiance_w_m2 * n.dot(v).max(0.0) * brdf(optics, n, v, v)) as f32
+        }
+        VisLight::Natural {
+            sun_dir,
+            sun_irradiance_w_m2,
+            sun_angular_radius_rad,
+            earth,
+        } => {
+            let mut l_out = 0.0;
+            let nl = n.dot(sun_dir);
+            if *sun_irradiance_w_m2 > 0.0 && nl > 0.0 {
+                let aim = in_cone(sun_dir, *sun_angular_radius_rad, rng);
+                if !scene.shadowed(&hit.point, n, &aim) {
+                    l_out += sun_irradiance_w_m2 * nl * brdf(optics, n, sun_dir, v);
+                }
+            }
+            if let Some(earth) = earth {
+                let e = earth.map.lookup(n).albedo_w_m2;
+                if e > 0.0 && !scene.shadowed(&hit.point, n, &earth.direction) {
+                    l_out += e * optics.diffuse / std::f64::consts::PI;
+                }
+            }
+            l_out as f32
+        }
+    }
+}
+
+/// Renders the VIS radiance image of `view`.
+pub fn render_vis(scene: &Scene, view: &View, light: &VisLight, sampling: &Sampling) -> Traced {
+    trace(scene, view, sampling, |hit, rng| {
+        radiance(scene, light, hit, rng)
+    })
+}
