@@ -18,7 +18,7 @@ pub enum PlotError {
 const FONT: &[u8] = include_bytes!("fonts/DejaVuSans.ttf");
 const SIZE: (u32, u32) = (900, 760);
 
-fn register_font() {
+pub(crate) fn register_font() {
     static DONE: OnceLock<()> = OnceLock::new();
     DONE.get_or_init(|| {
         // The embedded font is fixed at build time and a test renders with it.
