@@ -320,7 +320,9 @@ impl Bvh {
         }
         let inv = ray.dir.map(|d| 1.0 / d);
         let mut t_max = ray.t_max;
-        let mut stack = [0u32; 64];
+        // Far children waiting, with their entry distances: one that is entered beyond the
+        // closest hit found since it was pushed is skipped.
+        let mut stack = [(0u32, 0f32); 64];
         let mut top = 0usize;
         let mut node = 0usize;
         if self.slab(node, ray, &inv, t_max).is_none() {
@@ -342,8 +344,12 @@ impl Bvh {
                 );
                 match (tl, tr) {
                     (Some(a), Some(b)) => {
-                        let (near, far) = if a <= b { (l, r) } else { (r, l) };
-                        stack[top] = far as u32;
+                        let ((near, _), far) = if a <= b {
+                            ((l, a), (r, b))
+                        } else {
+                            ((r, b), (l, a))
+                        };
+                        stack[top] = (far.0 as u32, far.1);
                         top += 1;
                         node = near;
                         continue;
@@ -359,11 +365,17 @@ impl Bvh {
                     (None, None) => {}
                 }
             }
-            if top == 0 {
-                return;
+            loop {
+                if top == 0 {
+                    return;
+                }
+                top -= 1;
+                let (next, entry) = stack[top];
+                if entry <= t_max {
+                    node = next as usize;
+                    break;
+                }
             }
-            top -= 1;
-            node = stack[top] as usize;
         }
     }
 

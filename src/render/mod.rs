@@ -4,6 +4,7 @@
 pub mod bvh;
 pub mod earth;
 pub mod mesh;
+pub mod tir;
 pub mod trace;
 pub mod vis;
 
