@@ -3,6 +3,7 @@
 
 pub mod bvh;
 pub mod earth;
+pub mod frame;
 pub mod mesh;
 pub mod tir;
 pub mod trace;

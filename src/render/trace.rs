@@ -113,7 +113,8 @@ pub struct SampleRng {
     state: u64,
 }
 
-fn mix64(mut z: u64) -> u64 {
+/// SplitMix64's finaliser: a bijective mixing of 64 bits, for deriving seeds.
+pub fn mix64(mut z: u64) -> u64 {
     // SplitMix64's finaliser.
     z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
     z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);

@@ -538,11 +538,13 @@ impl Scenario {
             );
         }
         for (name, cam) in [("vis", &self.cameras.vis), ("tir", &self.cameras.tir)] {
-            if cam.width_px == 0 || cam.height_px == 0 {
-                return bad(
-                    &format!("cameras.{name}.width_px"),
-                    "resolution must be at least 1×1".into(),
-                );
+            for (f, v) in [("width_px", cam.width_px), ("height_px", cam.height_px)] {
+                if v == 0 {
+                    return bad(
+                        &format!("cameras.{name}.{f}"),
+                        "resolution must be at least 1×1".into(),
+                    );
+                }
             }
             for (f, v) in [("hfov_deg", cam.hfov_deg), ("vfov_deg", cam.vfov_deg)] {
                 if !(v.is_finite() && v > 0.0 && v < 180.0) {
