@@ -319,3 +319,43 @@ fn shadows_move_with_the_sun() {
 /// The shadow tip is found by marching in 1 mm (0.02 px) steps and reading the nearest pixel,
 /// so it is good to half a pixel; measured ≤ 0.07 px.
 const SHADOW_TIP_TOL_PX: f64 = 0.5;
+
+/// Rasterised camera visibility and one hierarchy query per ray pick the same triangle for
+/// every sample, up to samples that fall within `f32` rounding of a shared edge.
+#[test]
+fn raster_visibility_agrees_with_the_hierarchy() {
+    use vistir::render::trace::{Visibility, trace_with};
+    let mut mesh = icosphere(4);
+    cuboid(&mut mesh, [-0.4, -2.5, -0.3], [0.4, 2.5, 0.3]);
+    let scene = Scene::new(model(mesh));
+    let view = View::look_at(
+        camera(256, 30.0),
+        Vector3::new(4.0, 3.0, 5.0),
+        Vector3::zeros(),
+        -Vector3::z(),
+    );
+    let sampling = Sampling {
+        samples_per_pixel: 4,
+        seed: 9,
+    };
+    let id = |hit: &vistir::render::trace::SurfaceHit, _: &mut vistir::render::trace::SampleRng| {
+        hit.triangle as f32
+    };
+    let a = trace_with(&scene, &view, &sampling, Visibility::Raster, id);
+    let b = trace_with(&scene, &view, &sampling, Visibility::Bvh, id);
+    let differ = a
+        .radiance
+        .data()
+        .iter()
+        .zip(b.radiance.data())
+        .filter(|(x, y)| x != y)
+        .count();
+    let covered = a.coverage.data().iter().filter(|&&c| c > 0.0).count();
+    println!("{differ} of {covered} covered pixels differ between raster and hierarchy visibility");
+    assert!(covered > 10_000);
+    assert!(differ <= RASTER_DIFFER_MAX_PX, "{differ}");
+}
+
+/// Pixels whose mean triangle id may differ between the two visibility methods. Only a sample
+/// within rounding of an edge shared by two triangles could differ; measured 0 of 25,242.
+const RASTER_DIFFER_MAX_PX: usize = 0;

@@ -5,6 +5,7 @@ pub mod bvh;
 pub mod earth;
 pub mod frame;
 pub mod mesh;
+pub mod raster;
 pub mod tir;
 pub mod trace;
 pub mod vis;

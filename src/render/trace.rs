@@ -192,7 +192,19 @@ fn target_rect(scene: &Scene, view: &View) -> (usize, usize, usize, usize) {
     (x0, y0, x1, y1)
 }
 
-/// Sub-pixel offset in [−½, ½)² of sample `s` of `n`.
+/// The per-pixel permutation of the `n`-rooks strata (Fisher–Yates on the pixel's own stream).
+fn rooks(seed: u64, pixel: u64, n: u32, out: &mut [u32]) {
+    for (i, r) in out.iter_mut().enumerate() {
+        *r = i as u32;
+    }
+    let mut rng = SampleRng::new(seed, pixel, u64::MAX);
+    for i in (1..n as usize).rev() {
+        let j = (rng.uniform() * (i + 1) as f64) as usize;
+        out.swap(i, j.min(i));
+    }
+}
+
+/// Sub-pixel offset in [−½, ½)² of sample `s` of `n`; draws two numbers from `rng`.
 fn jitter(s: u32, n: u32, rng: &mut SampleRng, rooks: &[u32]) -> (f64, f64) {
     let (a, b) = (rng.uniform(), rng.uniform());
     let m = (n as f64).sqrt().round() as u32;
@@ -210,8 +222,59 @@ fn jitter(s: u32, n: u32, rng: &mut SampleRng, rooks: &[u32]) -> (f64, f64) {
     }
 }
 
-/// Traces `view` with `shade(hit, rng)` giving the radiance a sample carries back.
+/// The random stream of sample `s` of pixel `(x, y)` after its jitter, and the jittered pixel
+/// position.
+fn sample_start(
+    sampling: &Sampling,
+    width: usize,
+    x: usize,
+    y: usize,
+    s: u32,
+    rooks_buf: &mut [u32],
+) -> (SampleRng, f64, f64) {
+    let n = sampling.samples_per_pixel.max(1);
+    let pixel = (y * width + x) as u64;
+    let square = {
+        let m = (n as f64).sqrt().round() as u32;
+        m * m == n
+    };
+    if !square {
+        rooks(sampling.seed, pixel, n, rooks_buf);
+    }
+    let mut rng = SampleRng::new(sampling.seed, pixel, s as u64);
+    let (du, dv) = jitter(s, n, &mut rng, rooks_buf);
+    (rng, x as f64 + du, y as f64 + dv)
+}
+
+/// Traces `view` with `shade(hit, rng)` giving the radiance a sample carries back. Camera-ray
+/// visibility comes from [`super::raster::visibility`] (the same nearest front face as the
+/// hierarchy gives, found faster), or from the hierarchy when geometry reaches behind the
+/// camera; shading's own rays (shadows) always use the hierarchy.
 pub fn trace<F>(scene: &Scene, view: &View, sampling: &Sampling, shade: F) -> Traced
+where
+    F: Fn(&SurfaceHit, &mut SampleRng) -> f32 + Sync,
+{
+    trace_with(scene, view, sampling, Visibility::Raster, shade)
+}
+
+/// How camera rays find their first hit.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Visibility {
+    /// Rasterised visibility, falling back to the hierarchy when it cannot be used.
+    Raster,
+    /// One hierarchy query per camera ray.
+    Bvh,
+}
+
+/// [`trace`] with a choice of visibility method (both give the same images up to ties on
+/// shared edges; `tests/render_radiometry.rs` compares them).
+pub fn trace_with<F>(
+    scene: &Scene,
+    view: &View,
+    sampling: &Sampling,
+    visibility: Visibility,
+    shade: F,
+) -> Traced
 where
     F: Fn(&SurfaceHit, &mut SampleRng) -> f32 + Sync,
 {
@@ -221,7 +284,26 @@ where
     let iso: Isometry3<f64> = view.target_from_cam.isometry();
     let origin = iso.translation.vector;
     let rot = iso.rotation.to_rotation_matrix().into_inner();
-    let (x0, y0, x1, y1) = target_rect(scene, view);
+    let rect = target_rect(scene, view);
+    let (x0, y0, x1, y1) = rect;
+    let raster = match visibility {
+        Visibility::Raster if x1 > x0 && y1 > y0 => {
+            let pos = |x: usize, y: usize, s: usize| {
+                let mut buf = [0u32; 64];
+                let mut heap;
+                let rooks_buf: &mut [u32] = if n as usize <= buf.len() {
+                    &mut buf[..n as usize]
+                } else {
+                    heap = vec![0u32; n as usize];
+                    &mut heap
+                };
+                let (_, u, v) = sample_start(sampling, w, x, y, s as u32, rooks_buf);
+                (u, v)
+            };
+            super::raster::visibility(scene, &k, &origin, &rot, rect, n as usize, &pos)
+        }
+        _ => None,
+    };
     let tiles: Vec<(usize, usize)> = (y0..y1)
         .step_by(TILE)
         .flat_map(|ty| (x0..x1).step_by(TILE).map(move |tx| (tx, ty)))
@@ -232,46 +314,36 @@ where
             let (tw, th) = ((x1 - tx).min(TILE), (y1 - ty).min(TILE));
             let mut rad = vec![0f32; tw * th];
             let mut cov = vec![0f32; tw * th];
-            let mut rooks = vec![0u32; n as usize];
+            let mut rooks_buf = vec![0u32; n as usize];
             for yy in 0..th {
                 for xx in 0..tw {
                     let (x, y) = (tx + xx, ty + yy);
-                    let pixel = (y * w + x) as u64;
-                    if n > 1 {
-                        // A per-pixel permutation for the n-rooks strata (Fisher–Yates).
-                        let mut prng = SampleRng::new(sampling.seed, pixel, u64::MAX);
-                        for (i, r) in rooks.iter_mut().enumerate() {
-                            *r = i as u32;
-                        }
-                        for i in (1..n as usize).rev() {
-                            let j = (prng.uniform() * (i + 1) as f64) as usize;
-                            rooks.swap(i, j.min(i));
-                        }
-                    }
                     let (mut sum, mut hits) = (0f64, 0u32);
                     for s in 0..n {
-                        let mut rng = SampleRng::new(sampling.seed, pixel, s as u64);
-                        let (du, dv) = jitter(s, n, &mut rng, &rooks);
-                        let d_cam = Vector3::new(
-                            (x as f64 + du - k.cx) / k.fx,
-                            (y as f64 + dv - k.cy) / k.fy,
-                            1.0,
-                        );
+                        let (mut rng, u, v) = sample_start(sampling, w, x, y, s, &mut rooks_buf);
+                        let d_cam = Vector3::new((u - k.cx) / k.fx, (v - k.cy) / k.fy, 1.0);
                         let d = (rot * d_cam).normalize();
-                        let ray = Ray {
-                            origin: [origin.x as f32, origin.y as f32, origin.z as f32],
-                            dir: [d.x as f32, d.y as f32, d.z as f32],
-                            t_min: 0.0,
-                            t_max: f32::INFINITY,
+                        let hit = match &raster {
+                            Some(vis) => {
+                                vis.get(x, y, s as usize).map(|(t, tri)| (t, tri as usize))
+                            }
+                            None => scene
+                                .bvh
+                                .closest(&Ray {
+                                    origin: [origin.x as f32, origin.y as f32, origin.z as f32],
+                                    dir: [d.x as f32, d.y as f32, d.z as f32],
+                                    t_min: 0.0,
+                                    t_max: f32::INFINITY,
+                                })
+                                .map(|h| (h.t as f64, h.triangle as usize)),
                         };
-                        if let Some(hit) = scene.bvh.closest(&ray) {
-                            let tri = hit.triangle as usize;
-                            let t = &scene.target.mesh.triangles[tri];
+                        if let Some((t, tri)) = hit {
+                            let tr = &scene.target.mesh.triangles[tri];
                             let surface = SurfaceHit {
                                 triangle: tri,
-                                material: t.material as usize,
-                                part: t.part as usize,
-                                point: origin + d * hit.t as f64,
+                                material: tr.material as usize,
+                                part: tr.part as usize,
+                                point: origin + d * t,
                                 normal: scene.normals[tri],
                                 to_camera: -d,
                             };

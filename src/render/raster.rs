@@ -1,0 +1,182 @@
+//! Camera-ray visibility by rasterisation: for every sample ray of a frame, the nearest
+//! front-facing triangle, the same answer [`super::bvh::Bvh::closest`] gives, found by scanning
+//! each triangle's footprint instead of walking the hierarchy per ray.
+//!
+//! All camera rays start at one point, so "which triangle does this ray meet first" is a
+//! z-buffer over the sample positions: project each triangle once, test the samples inside its
+//! pixel bounds with edge functions (in `f64`, on the sample's exact jittered position), and keep
+//! the smallest ray distance `t` (ties to the lower triangle index, so the result does not depend
+//! on the order of work). `t` is solved exactly on the triangle's plane along the sample's ray.
+//! Rows of the image are split into bands processed in parallel; each band owns its samples.
+//! Triangles that reach behind the camera make the whole frame fall back to ray casting.
+
+use nalgebra::Vector3;
+use rayon::prelude::*;
+
+use super::trace::Scene;
+use crate::camera::Intrinsics;
+
+/// Rows per parallel band.
+const BAND_ROWS: usize = 16;
+/// Nearest depth a rasterised vertex may have, m; nearer geometry falls back to ray casting.
+pub const NEAR_M: f64 = 1e-3;
+
+/// The nearest hit of every sample: `(t, triangle)` with `t` the distance along the ray of
+/// direction `((u − cx)/fx, (v − cy)/fy, 1)` normalised (metres), or `None`.
+pub struct Visibility {
+    rect: (usize, usize, usize, usize),
+    samples: usize,
+    hits: Vec<Option<(f64, u32)>>,
+}
+
+impl Visibility {
+    /// The hit of sample `s` of pixel `(x, y)` (inside the rectangle it was made for).
+    pub fn get(&self, x: usize, y: usize, s: usize) -> Option<(f64, u32)> {
+        let (x0, y0, x1, _) = self.rect;
+        self.hits[((y - y0) * (x1 - x0) + (x - x0)) * self.samples + s]
+    }
+}
+
+/// Rasterises `scene` seen from a camera at `eye` with rotation `rot` (target from camera)
+/// and intrinsics `k`, for the sample positions `pos(x, y, s) -> (u, v)` of each pixel of the
+/// rows `y0..y1` and columns `x0..x1`. Returns `None` when some triangle reaches behind the
+/// camera.
+pub fn visibility(
+    scene: &Scene,
+    k: &Intrinsics,
+    eye: &Vector3<f64>,
+    rot: &nalgebra::Matrix3<f64>,
+    rect: (usize, usize, usize, usize),
+    samples: usize,
+    pos: &(dyn Fn(usize, usize, usize) -> (f64, f64) + Sync),
+) -> Option<Visibility> {
+    let mesh = &scene.target.mesh;
+    let (x0, y0, x1, y1) = rect;
+    // Vertices in camera coordinates.
+    let rt = rot.transpose();
+    let cam: Vec<Vector3<f64>> = mesh
+        .positions
+        .iter()
+        .map(|p| rt * (Vector3::new(p[0] as f64, p[1] as f64, p[2] as f64) - eye))
+        .collect();
+    if cam.iter().any(|c| c.z < NEAR_M) {
+        return None;
+    }
+    // Front-facing triangles with their pixel bounds and edge data.
+    struct Tri {
+        id: u32,
+        bounds: (f64, f64, f64, f64),
+        /// Projected corners.
+        p: [(f64, f64); 3],
+        /// Plane in camera coordinates: n·X = d.
+        n: Vector3<f64>,
+        d: f64,
+    }
+    let tris: Vec<Tri> = mesh
+        .triangles
+        .iter()
+        .enumerate()
+        .filter_map(|(i, t)| {
+            let [a, b, c] = t.v.map(|v| cam[v as usize]);
+            let n = (b - a).cross(&(c - a));
+            let d = n.dot(&a);
+            // Front-facing: the camera (origin) is on the side the normal points to.
+            if d >= 0.0 {
+                return None;
+            }
+            let p = [a, b, c].map(|q| (k.fx * q.x / q.z + k.cx, k.fy * q.y / q.z + k.cy));
+            let bounds = (
+                p[0].0.min(p[1].0).min(p[2].0),
+                p[0].1.min(p[1].1).min(p[2].1),
+                p[0].0.max(p[1].0).max(p[2].0),
+                p[0].1.max(p[1].1).max(p[2].1),
+            );
+            Some(Tri {
+                id: i as u32,
+                bounds,
+                p,
+                n,
+                d,
+            })
+        })
+        .collect();
+    let bands: Vec<usize> = (y0..y1).step_by(BAND_ROWS).collect();
+    let row = (x1 - x0) * samples;
+    let mut hits = vec![None; (y1 - y0) * row];
+    let chunks: Vec<(usize, Vec<Option<(f64, u32)>>)> = bands
+        .par_iter()
+        .map(|&by| {
+            let by1 = (by + BAND_ROWS).min(y1);
+            let mut local = vec![None::<(f64, u32)>; (by1 - by) * (x1 - x0) * samples];
+            // Sample positions of the band, once.
+            let mut spos = vec![(0.0, 0.0); local.len()];
+            for y in by..by1 {
+                for x in x0..x1 {
+                    for s in 0..samples {
+                        spos[((y - by) * (x1 - x0) + (x - x0)) * samples + s] = pos(x, y, s);
+                    }
+                }
+            }
+            for t in &tris {
+                // Jitter reaches half a pixel beyond a pixel's centre.
+                let (bx0, by0, bx1, by1t) = t.bounds;
+                if by1t < by as f64 - 0.5
+                    || by0 > by1 as f64 - 0.5
+                    || bx1 < x0 as f64 - 0.5
+                    || bx0 > x1 as f64 - 0.5
+                {
+                    continue;
+                }
+                let ya = ((by0 - 0.5).floor().max(by as f64)) as usize;
+                let yb = ((by1t + 0.5).ceil().min((by1 - 1) as f64)) as usize;
+                let xa = ((bx0 - 0.5).floor().max(x0 as f64)) as usize;
+                let xb = ((bx1 + 0.5).ceil().min((x1 - 1) as f64)) as usize;
+                // Edge functions, oriented so that inside is ≥ 0 for either winding on screen.
+                let [(ax, ay), (bxp, byp), (cx, cy)] = t.p;
+                let area = (bxp - ax) * (cy - ay) - (byp - ay) * (cx - ax);
+                if area == 0.0 {
+                    continue;
+                }
+                let sgn = area.signum();
+                for y in ya..=yb {
+                    for x in xa..=xb {
+                        let base = ((y - by) * (x1 - x0) + (x - x0)) * samples;
+                        for s in 0..samples {
+                            let (u, v) = spos[base + s];
+                            let e0 = sgn * ((bxp - ax) * (v - ay) - (byp - ay) * (u - ax));
+                            let e1 = sgn * ((cx - bxp) * (v - byp) - (cy - byp) * (u - bxp));
+                            let e2 = sgn * ((ax - cx) * (v - cy) - (ay - cy) * (u - cx));
+                            if e0 < 0.0 || e1 < 0.0 || e2 < 0.0 {
+                                continue;
+                            }
+                            let dir = Vector3::new((u - k.cx) / k.fx, (v - k.cy) / k.fy, 1.0);
+                            let nd = t.n.dot(&dir);
+                            if nd >= 0.0 {
+                                continue;
+                            }
+                            let dist = t.d / nd * dir.norm();
+                            let slot = &mut local[base + s];
+                            let better = match *slot {
+                                None => true,
+                                Some((best, id)) => dist < best || (dist == best && t.id < id),
+                            };
+                            if better {
+                                *slot = Some((dist, t.id));
+                            }
+                        }
+                    }
+                }
+            }
+            (by, local)
+        })
+        .collect();
+    for (by, local) in chunks {
+        let start = (by - y0) * row;
+        hits[start..start + local.len()].copy_from_slice(&local);
+    }
+    Some(Visibility {
+        rect,
+        samples,
+        hits,
+    })
+}
