@@ -587,7 +587,8 @@ def _set_material(m, spec):
         g.distribution = "GGX"
         s = spec["specular"]
         g.inputs["Color"].default_value = (s, s, s, 1.0)
-        g.inputs["Roughness"].default_value = spec["roughness"]
+        # vistir's `roughness` is the GGX alpha; Blender's roughness r has alpha = r^2
+        g.inputs["Roughness"].default_value = math.sqrt(spec["roughness"])
         add = nt.nodes.new("ShaderNodeAddShader")
         nt.links.new(d.outputs["BSDF"], add.inputs[0])
         nt.links.new(g.outputs["BSDF"], add.inputs[1])
@@ -630,6 +631,7 @@ def read_exr_grey(bpy, path, width, height):
 def render(job, log):
     import bpy
 
+    load_at_start = os.getloadavg()[0] if hasattr(os, "getloadavg") else None
     scene, meta = build_scene(bpy, job, log)
     times = []
     for i in range(job["repeat"]):
@@ -678,6 +680,13 @@ def render(job, log):
         "radiometric_note": "pixel = k * radiance [W m^-2 sr^-1]; a Lambertian surface of albedo rho "
                             "lit at incidence theta renders as k * rho * E * cos(theta) / pi",
         "rgb_channels_equal": equal,
+        "color_management": {"display_device": scene.display_settings.display_device,
+                             "view_transform": scene.view_settings.view_transform,
+                             "look": scene.view_settings.look,
+                             "exposure": scene.view_settings.exposure,
+                             "gamma": scene.view_settings.gamma,
+                             "film_exposure": scene.cycles.film_exposure},
+        "host": {"cpu_count": os.cpu_count(), "loadavg_1min_at_start": load_at_start},
         "camera": meta["camera"],
         "import_check": meta["import_check"],
         "materials_used": meta["materials_used"],

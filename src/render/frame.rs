@@ -49,7 +49,12 @@ pub fn camera_views(scenario: &Scenario, truth: &Truth) -> (View, View) {
 }
 
 /// The VIS light of one frame under the scenario's lighting mode.
-pub fn vis_light(scenario: &Scenario, truth: &Truth, settings: &RenderSettings, earth: &EarthParams) -> VisLight {
+pub fn vis_light(
+    scenario: &Scenario,
+    truth: &Truth,
+    settings: &RenderSettings,
+    earth: &EarthParams,
+) -> VisLight {
     match scenario.lighting.vis {
         VisLighting::FullyLit => VisLight::FullyLit {
             irradiance_w_m2: earth.solar_constant_w_m2,
