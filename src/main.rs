@@ -76,6 +76,32 @@ enum Command {
         #[command(flatten)]
         args: cli_image::FuseArgs,
     },
+    /// The target: export the procedural CloudSat-like model as OBJ + MTL + sidecar TOML, or
+    /// print a model's counts and bounds.
+    Target {
+        #[command(subcommand)]
+        action: TargetAction,
+    },
+}
+
+#[derive(Subcommand)]
+enum TargetAction {
+    /// Write DIR/cloudsat.obj, cloudsat.mtl and cloudsat.toml (the folder appears only when
+    /// complete; an existing one is replaced only with --overwrite).
+    Export {
+        /// Output folder (created; must not exist unless --overwrite).
+        #[arg(long, short)]
+        out: PathBuf,
+        /// Replace an existing output folder once the new one is complete.
+        #[arg(long)]
+        overwrite: bool,
+    },
+    /// Print triangle, part and material counts and bounds of FILE.obj (its sidecar FILE.toml
+    /// beside it), or of the procedural model when no file is given.
+    Show {
+        /// An OBJ file with a sidecar TOML of the same name.
+        file: Option<PathBuf>,
+    },
 }
 
 #[derive(Subcommand)]
@@ -154,6 +180,7 @@ fn run(cli: Cli) -> Result<(), Failure> {
         }
         Command::Image { action } => cli_image::run_image(action),
         Command::Fuse { action, args } => cli_image::run_fuse(action, args),
+        Command::Target { action } => run_target(action),
         Command::Truth {
             scenario,
             out,
@@ -191,6 +218,36 @@ fn run(cli: Cli) -> Result<(), Failure> {
             Ok(())
         }
     }
+}
+
+fn run_target(action: TargetAction) -> Result<(), Failure> {
+    use vistir::render::{cloudsat, load_obj, write_obj};
+    match action {
+        TargetAction::Export { out, overwrite } => {
+            let model = cloudsat();
+            let staged = StagedDir::create(&out, overwrite).map_err(input_error)?;
+            write_obj(&model, staged.path(), "cloudsat")?;
+            let dest = staged.commit()?;
+            eprintln!(
+                "wrote {} (cloudsat.obj, .mtl, .toml: {} triangles, {} parts)",
+                dest.display(),
+                model.mesh.triangles.len(),
+                model.parts.len()
+            );
+        }
+        TargetAction::Show { file } => {
+            let model = match file {
+                Some(f) => load_obj(&f).map_err(input_error)?,
+                None => cloudsat(),
+            };
+            write!(
+                std::io::stdout().lock(),
+                "{}",
+                vistir::render::target::summary(&model)
+            )?;
+        }
+    }
+    Ok(())
 }
 
 fn generate_with_progress(s: &Scenario) -> anyhow::Result<TruthSeries> {
