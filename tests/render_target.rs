@@ -703,3 +703,38 @@ fn cli_exports_and_shows_targets() {
         "{err}"
     );
 }
+
+#[test]
+fn blanket_crinkle_tilts_the_facets() {
+    // The VIS camera tracks the blankets through facets tilted by the crinkle: measure the tilt
+    // of every Kapton triangle from its face's axis.
+    let model = cloudsat();
+    let kapton = model
+        .materials
+        .iter()
+        .position(|m| m.name == "mli_kapton")
+        .unwrap();
+    let tilts: Vec<f64> = (0..model.mesh.triangles.len())
+        .filter(|&i| model.mesh.triangles[i].material as usize == kapton)
+        .filter(|&i| {
+            model.parts[model.mesh.triangles[i].part as usize]
+                .name
+                .starts_with("mli_")
+        })
+        .map(|i| {
+            let n = model.mesh.normal(i);
+            let axis = n.abs().max();
+            axis.clamp(-1.0, 1.0).acos().to_degrees()
+        })
+        .collect();
+    let rms = (tilts.iter().map(|t| t * t).sum::<f64>() / tilts.len() as f64).sqrt();
+    let max = tilts.iter().copied().fold(0.0, f64::max);
+    let flat = tilts.iter().filter(|&&t| t < 0.5).count();
+    println!(
+        "{} blanket facets: RMS tilt {rms:.2}°, max {max:.2}°, {flat} within 0.5° of flat",
+        tilts.len()
+    );
+    assert!((1.5..=10.0).contains(&rms), "RMS tilt {rms}°");
+    assert!(max < 20.0);
+    assert!(flat < tilts.len() / 4, "most facets are tilted");
+}

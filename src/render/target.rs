@@ -64,7 +64,7 @@ pub const DISH_DIAMETER_M: f64 = 1.85;
 /// Focal length of the antenna, m (f/D = 0.4, a usual prime-focus value).
 pub const DISH_FOCAL_LENGTH_M: f64 = 0.4 * DISH_DIAMETER_M;
 /// Thickness of the bus blankets (MLI stack plus stand-off), m.
-pub const MLI_THICKNESS_M: f64 = 0.025;
+pub const MLI_THICKNESS_M: f64 = 0.035;
 /// Axis-aligned box `(min, max)` in `Target` that holds the whole model for any seed and any
 /// valid options, m.
 pub const CLOUDSAT_BOUNDS_M: ([f64; 3], [f64; 3]) = ([-1.30, -3.25, -1.50], [1.30, 3.25, 2.35]);
@@ -112,8 +112,8 @@ impl Default for CloudsatOptions {
     fn default() -> Self {
         Self {
             mli_cell_m: 0.12,
-            crinkle_m: 0.006,
-            pillow_m: 0.004,
+            crinkle_m: 0.008,
+            pillow_m: 0.006,
             array_cells: [12, 8],
             dish_segments: 64,
             dish_rings: 10,
