@@ -1,11 +1,15 @@
 //! Rendering the target as the VIS and TIR cameras see it: the target as data ([`mesh`]), the
-//! light of the Earth ([`earth`]).
+//! procedural CloudSat-like target ([`target`]) and targets read from OBJ files ([`obj`]), the
+//! light of the Earth ([`earth`]), the ray tracer ([`bvh`], [`raster`] for camera visibility,
+//! [`trace`]), what each band sees ([`vis`], [`tir`]) and a scenario's frames ([`frame`]).
 
 pub mod bvh;
 pub mod earth;
 pub mod frame;
 pub mod mesh;
+pub mod obj;
 pub mod raster;
+pub mod target;
 pub mod tir;
 pub mod trace;
 pub mod vis;
@@ -13,3 +17,5 @@ pub mod vis;
 pub use mesh::{
     EmissionTexture, Link, Material, Mesh, Part, TargetModel, ThermalOptics, Triangle, VisOptics,
 };
+pub use obj::{ObjError, load_obj, load_obj_with_sidecar, write_obj};
+pub use target::{CloudsatOptions, TargetError, check_solids, cloudsat, cloudsat_with};
