@@ -320,13 +320,16 @@ where
                     let (x, y) = (tx + xx, ty + yy);
                     let (mut sum, mut hits) = (0f64, 0u32);
                     for s in 0..n {
+                        // A sample the rasteriser saw miss needs nothing more.
+                        let seen = raster.as_ref().map(|vis| vis.get(x, y, s as usize));
+                        if seen == Some(None) {
+                            continue;
+                        }
                         let (mut rng, u, v) = sample_start(sampling, w, x, y, s, &mut rooks_buf);
                         let d_cam = Vector3::new((u - k.cx) / k.fx, (v - k.cy) / k.fy, 1.0);
                         let d = (rot * d_cam).normalize();
-                        let hit = match &raster {
-                            Some(vis) => {
-                                vis.get(x, y, s as usize).map(|(t, tri)| (t, tri as usize))
-                            }
+                        let hit = match seen {
+                            Some(hit) => hit.map(|(t, tri)| (t, tri as usize)),
                             None => scene
                                 .bvh
                                 .closest(&Ray {
