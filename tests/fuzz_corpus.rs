@@ -37,3 +37,44 @@ fn seed_corpus_behaves() {
     }
     assert!(ok >= 7 && bad >= 10, "corpus present ({ok} ok, {bad} bad)");
 }
+
+/// The `obj_parse` target's seeds: an OBJ and its sidecar split at a `%%SIDECAR%%` line.
+#[test]
+fn obj_seed_corpus_behaves() {
+    use std::path::Path;
+    use vistir::render::obj::{canonicalize, obj_files, parse_obj};
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("fuzz/corpus/obj_parse");
+    let mut entries: Vec<_> = std::fs::read_dir(&dir)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .collect();
+    entries.sort();
+    let (mut ok, mut bad) = (0, 0);
+    for path in entries {
+        let name = path.file_name().unwrap().to_string_lossy().into_owned();
+        let text = std::fs::read_to_string(&path).unwrap();
+        let (obj, side) = text
+            .split_once("\n%%SIDECAR%%\n")
+            .expect("a %%SIDECAR%% line");
+        let (on, sn) = (Path::new("seed.obj"), Path::new("seed.toml"));
+        let result = std::panic::catch_unwind(|| parse_obj(obj, on, side, sn))
+            .unwrap_or_else(|_| panic!("{name}: the parser panicked"));
+        if name.starts_with("ok_") {
+            let mut m = result.unwrap_or_else(|e| panic!("{name} must parse: {e}"));
+            canonicalize(&mut m);
+            let files = obj_files(&m, "seed").unwrap();
+            let mut back = parse_obj(&files.obj, on, &files.toml, sn).unwrap();
+            canonicalize(&mut back);
+            assert_eq!(m, back, "{name} round-trips");
+            ok += 1;
+        } else {
+            let e = result.expect_err(&format!("{name} must be rejected"));
+            assert!(
+                e.to_string().contains("seed."),
+                "{name}: the error names a file: {e}"
+            );
+            bad += 1;
+        }
+    }
+    assert!(ok >= 1 && bad >= 1, "corpus present ({ok} ok, {bad} bad)");
+}

@@ -154,7 +154,19 @@ pub fn load_obj_with_sidecar(obj: &Path, sidecar: &Path) -> Result<TargetModel, 
     };
     let obj_text = read(obj)?;
     let side_text = read(sidecar)?;
-    let side: Sidecar = toml::from_str(&side_text).map_err(|e| {
+    parse_obj(&obj_text, obj, &side_text, sidecar)
+}
+
+/// Parses an OBJ text and its sidecar text; `obj` and `sidecar` are the names errors give
+/// (no file is read). What [`load_obj_with_sidecar`] does after reading the two files, and what
+/// the fuzz target `obj_parse` drives.
+pub fn parse_obj(
+    obj_text: &str,
+    obj: &Path,
+    side_text: &str,
+    sidecar: &Path,
+) -> Result<TargetModel, ObjError> {
+    let side: Sidecar = toml::from_str(side_text).map_err(|e| {
         let (line, column) = e.span().map_or((None, None), |span| {
             let before = &side_text[..span.start.min(side_text.len())];
             let line = before.matches('\n').count() + 1;
