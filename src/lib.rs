@@ -22,6 +22,7 @@ pub mod orbit;
 pub mod render;
 pub mod report;
 pub mod scenario;
+pub mod sensor;
 
 #[doc(hidden)]
 pub mod testing;

@@ -4,9 +4,11 @@
 //! * [`mask`] — threshold mask of the target against the dark background;
 //! * [`clahe`] — contrast-limited adaptive histogram equalisation, bit-exact with OpenCV 4.6;
 //! * [`resize`] — bicubic resize with OpenCV's `INTER_CUBIC` semantics, and padding;
-//! * [`warp`] — perspective warp with OpenCV's `warpPerspective` semantics.
+//! * [`warp`] — perspective warp with OpenCV's `warpPerspective` semantics;
+//! * [`filters`] — separable Gaussian blur on `f32` images (TIR optics, VIS bloom).
 
 pub mod clahe;
+pub mod filters;
 pub mod image;
 pub mod mask;
 pub mod resize;

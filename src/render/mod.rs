@@ -3,6 +3,7 @@
 
 pub mod earth;
 pub mod mesh;
+pub mod planck;
 
 pub use mesh::{
     EmissionTexture, Link, Material, Mesh, Part, TargetModel, ThermalOptics, Triangle, VisOptics,
