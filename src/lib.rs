@@ -22,6 +22,7 @@ pub mod orbit;
 pub mod render;
 pub mod report;
 pub mod scenario;
+pub mod thermal;
 
 #[doc(hidden)]
 pub mod testing;
