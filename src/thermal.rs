@@ -1,14 +1,13 @@
 //! The target's temperatures: a lumped-node thermal model driven by the scenario's Sun, Earth
 //! and shadow, and the seeded emission texture laid over its surfaces.
 //!
-//! **Nodes.** Every [`Part`] of a [`TargetModel`] is one isothermal node `i` of heat capacity
+//! **Nodes.** Every [`Part`](crate::render::Part) of a [`TargetModel`] is one isothermal node `i` of heat capacity
 //! `C_i`, dissipating `P_i` inside. Its radiating surfaces are its triangles; since every part
 //! is a closed outward-oriented solid, each triangle is one side facing space. Triangles of a
 //! node are grouped into [`Facet`]s by normal (a cube map of [`NORMAL_BINS_PER_CUBE_FACE`]²
 //! cells per face, ≲ 3.6° wide) summing `α·A` and `ε·A`, so a crinkled blanket of thousands of
 //! triangles costs a few dozen facets. A cell absorbs as one flat facet along its summed area
-//! vector, exact for the direct Sun unless the terminator crosses the cell; a blanket with
-//! normals spread over ±20° absorbs within 1e-4 of its triangles one by one (`tests/thermal.rs`).
+//! vector, exact for the direct Sun unless the terminator crosses the cell.
 //!
 //! **Energy balance** of node `i` (Gilmore, *Spacecraft Thermal Control Handbook*, ch. 2):
 //!
@@ -40,10 +39,9 @@
 //! classical RK4 with an integer number of equal substeps no longer than
 //! [`ThermalParams::max_step_s`] and [`ThermalParams::step_per_time_constant`] times the
 //! shortest time constant `C_i / (4σ ε_iA_i T_ref³ + Σ_j G_ij)` at [`STIFFNESS_REFERENCE_K`]
-//! (RK4 is stable to `h/τ < 2.78`; 0.1 keeps its error far below a millikelvin, which
-//! `tests/thermal.rs` checks against a run with a quarter of the step). Conduction moves heat
+//! (RK4 is stable to `h/τ < 2.78`; 0.1 keeps its error in the microkelvins). Conduction moves heat
 //! between nodes antisymmetrically, so the integrator conserves `Σ C_i T_i` exactly up to the
-//! absorbed and emitted power (checked there to 1e-9 relative).
+//! absorbed and emitted power.
 //!
 //! **Spin-up.** The scenario starts from an orbit-periodic state: the first orbit's inputs
 //! `[t₀, t₀ + P)`, closed with the input at `t₀` so they repeat without a jump, are integrated
@@ -52,6 +50,20 @@
 //! `r·ρ/(1 − ρ)` with `ρ` the measured contraction per orbit, are both below
 //! [`ThermalParams::spin_up_tolerance_k`] (default [`SPIN_UP_TOLERANCE_K`]). A slow bus
 //! (τ of a few orbits) needs ten to twenty orbits; each costs a few milliseconds.
+//!
+//! **Measured** in `tests/thermal.rs` (printed with `--nocapture`): a single-sided plate settles
+//! within 3.5e-12 K of `α S cos θ = ε σ (T⁴ − T_space⁴)` at 0°, 60° and 80° (the issue asks for
+//! 0.1 K); a night-side plate facing the Earth within 3e-14 K of `E_IR = σT⁴`; two linked nodes
+//! follow the closed-form conduction decay within 1.3e-5 K at the 10 s step, and `Σ C ΔT`
+//! matches `∫ (absorbed − emitted) dt` to 1.3e-14 relative; a quarter of the default step moves
+//! no temperature of the 15 m scenario by more than 1.3e-6 K; a crinkled blanket (normals over
+//! ±20°, 3,200 triangles in 41 facets) absorbs within 1.5e-4 of its triangles one by one; in
+//! the 15 m scenario a CloudSat-like target's wings (2.5 kg/m²) cool 108 K in the first 10 min
+//! of eclipse while its bus (2e5 J/K under MLI) changes 0.9 K, and the spin-up converges in 17
+//! orbits to within 8e-3 K of the state 150 orbits later. The emission texture's standard
+//! deviation over 40,000 points is within 0.6 % of `amplitude_k`, its correlation 0.9995 at
+//! 0.02 `scale_m`, 0.36–0.37 at `scale_m` and 0.01 at 5 `scale_m`; a call costs ≈ 50 ns on the
+//! project's 2-core machine.
 
 use std::collections::BTreeMap;
 
@@ -150,8 +162,8 @@ pub enum ThermalError {
         "part `{part}`: time constant {time_constant_s:.3e} s at {STIFFNESS_REFERENCE_K} K needs a step below the {MIN_STEP_S} s minimum"
     )]
     Stiff { part: String, time_constant_s: f64 },
-    #[error("part `{part}` has no steady state: neither it nor any part it is linked to radiates")]
-    NoSteadyState { part: String },
+    #[error("part `{part}`: no steady state ({reason})")]
+    NoSteadyState { part: String, reason: &'static str },
     #[error(
         "spin-up did not converge in {orbits} orbits: part `{part}` still changes by {residual_k:.3e} K per orbit"
     )]
@@ -456,6 +468,7 @@ impl ThermalModel {
 
     /// External power absorbed by every node, W (Sun, albedo, Earth IR; not `P_i`), into `dst`.
     pub fn external_heat_w(&self, env: &ThermalEnv, dst: &mut [f64]) {
+        debug_assert_eq!(dst.len(), self.nodes.len());
         let s = env.sun_target.raw();
         let direct = env.solar_w_m2 * env.lit_fraction;
         for (node, out) in self.nodes.iter().zip(dst.iter_mut()) {
@@ -485,6 +498,7 @@ impl ThermalModel {
     /// Net heat flow into every node, `C_i dT_i/dt`, W, into `dst`: external + internal −
     /// emitted + conducted.
     pub fn net_heat_w(&self, external_w: &[f64], temperatures_k: &[f64], dst: &mut [f64]) {
+        debug_assert!(external_w.len() == dst.len() && temperatures_k.len() == dst.len());
         self.emitted_w(temperatures_k, dst);
         for ((out, node), q) in dst.iter_mut().zip(&self.nodes).zip(external_w) {
             *out = q + node.internal_power_w - *out;
@@ -496,8 +510,9 @@ impl ThermalModel {
         }
     }
 
-    /// The RK4 substep bound for this network under `params`, s.
-    pub fn max_step_s(&self, params: &ThermalParams) -> Result<f64, ThermalError> {
+    /// The RK4 substep bound for this network under `params`, s; fails, naming the part, if
+    /// the stiffest node would need less than [`MIN_STEP_S`].
+    pub fn step_bound_s(&self, params: &ThermalParams) -> Result<f64, ThermalError> {
         let mut rate = vec![0.0; self.nodes.len()];
         for (r, node) in rate.iter_mut().zip(&self.nodes) {
             *r = 4.0
@@ -545,7 +560,7 @@ impl ThermalModel {
     ) -> Result<ThermalHistory, ThermalError> {
         params.validate()?;
         self.check_len(initial_k)?;
-        let step = self.max_step_s(params)?;
+        let step = self.step_bound_s(params)?;
         let mut rk = Rk4::new(self.nodes.len());
         let mut temps = initial_k.to_vec();
         let mut temperatures_k = Vec::with_capacity(inputs.len() * temps.len());
@@ -577,9 +592,15 @@ impl ThermalModel {
         let span = t1 - t0;
         let substeps = (span / step).ceil().max(1.0) as usize;
         let h = span / substeps as f64;
-        let df = 1.0 / substeps as f64;
         for s in 0..substeps {
-            rk.step(self, temps, h, q0, q1, s as f64 * df, df);
+            // The inputs are linear over the interval: q0 + (q1 − q0)·f.
+            let input = |along: f64, dst: &mut [f64]| {
+                let f = (s as f64 + along) / substeps as f64;
+                for ((d, a), b) in dst.iter_mut().zip(q0).zip(q1) {
+                    *d = a + (b - a) * f;
+                }
+            };
+            rk.step(self, temps, h, input);
         }
         if let Some(i) = temps.iter().position(|t| !(t.is_finite() && *t > 0.0)) {
             return Err(ThermalError::Diverged {
@@ -618,6 +639,7 @@ impl ThermalModel {
         if let Some(i) = (0..n).find(|&i| !radiating[root(&mut group, i)]) {
             return Err(ThermalError::NoSteadyState {
                 part: self.nodes[i].name.clone(),
+                reason: "neither it nor any part linked to it radiates",
             });
         }
         // Start from each node's own radiative equilibrium (300 K if it does not radiate).
@@ -666,6 +688,7 @@ impl ThermalModel {
         let worst = (0..n).max_by(|&a, &b| f[a].abs().total_cmp(&f[b].abs()));
         Err(ThermalError::NoSteadyState {
             part: self.nodes[worst.unwrap_or(0)].name.clone(),
+            reason: "Newton's iteration did not converge; its balance is off the most here",
         })
     }
 
@@ -678,11 +701,12 @@ impl ThermalModel {
         params: &ThermalParams,
     ) -> Result<SpinUp, ThermalError> {
         params.validate()?;
-        let step = self.max_step_s(params)?;
+        let step = self.step_bound_s(params)?;
         let mut temps = self.steady_state(&orbit.mean())?;
         let mut rk = Rk4::new(self.nodes.len());
         let tol = params.spin_up_tolerance_k;
-        let mut previous = f64::INFINITY;
+        // No contraction estimate before the second orbit.
+        let mut previous = f64::NAN;
         let (mut residual, mut worst) = (f64::INFINITY, 0);
         for orbits in 1..=params.max_spin_up_orbits {
             let start = temps.clone();
@@ -740,24 +764,17 @@ impl Rk4 {
         }
     }
 
-    /// One step of `h` from `temps`. The input is `q0 + (q1 − q0)·f` with `f` running from
-    /// `f0` to `f0 + df` over the step.
-    #[allow(clippy::too_many_arguments)]
+    /// One step of `h` from `temps`; `input(along, dst)` writes the external power at the
+    /// fraction `along` ∈ {0, ½, 1} of the step.
     fn step(
         &mut self,
         model: &ThermalModel,
         temps: &mut [f64],
         h: f64,
-        q0: &[f64],
-        q1: &[f64],
-        f0: f64,
-        df: f64,
+        input: impl Fn(f64, &mut [f64]),
     ) {
         for (s, along) in [0.0, 0.5, 0.5, 1.0].into_iter().enumerate() {
-            let f = f0 + along * df;
-            for ((q, a), b) in self.q.iter_mut().zip(q0).zip(q1) {
-                *q = a + (b - a) * f;
-            }
+            input(along, &mut self.q);
             if s == 0 {
                 self.probe.copy_from_slice(temps);
             } else {
@@ -930,7 +947,7 @@ pub struct SpinUp {
     /// `max_i |T_i(P) − T_i(0)|` over the last orbit, K.
     pub residual_k: f64,
     /// Ratio of the last two residuals (how much one orbit shrinks the distance to the periodic
-    /// state).
+    /// state); NaN if the first orbit already repeated to rounding level.
     pub contraction: f64,
     /// The repeated period, s.
     pub period_s: f64,
@@ -1051,13 +1068,14 @@ pub fn scenario_temperatures(
     Ok(history)
 }
 
-/// Octaves of the emission texture (frequency doubling, amplitude halving).
-const OCTAVES: usize = 3;
+/// Octaves of the emission texture (frequency doubling, amplitude halving). A third would add
+/// 5 % of the variance at 50 % more cost per call.
+const OCTAVES: usize = 2;
 /// Gradient table size (a power of two).
 const GRADIENTS: usize = 256;
 /// Lattice cells of the first octave per correlation length: sets the distance at which the
 /// field's autocorrelation falls to 1/e to `scale_m` (measured: see `tests/thermal.rs`).
-const LATTICE_PER_SCALE: f64 = 0.44;
+const LATTICE_PER_SCALE: f64 = 0.46;
 
 #[derive(Clone, Debug)]
 struct Octave {
@@ -1071,14 +1089,15 @@ struct Octave {
 /// The seeded emission texture: a smooth random temperature offset over the target's surface,
 /// the paper's "randomized emission texture".
 ///
-/// Three octaves of gradient (Perlin) noise with random unit gradients, each octave seen
-/// through its own random rotation and offset (so the lattice of one octave never lines up with
-/// another's), weights 1, ½, ¼, frequencies f₀, 2f₀, 4f₀. For random unit gradients the variance
+/// Two octaves of gradient (Perlin) noise with random unit gradients, each octave seen through
+/// its own random rotation and offset (so the lattice of one octave never lines up with the
+/// other's, and neither with the body axes), weights 1 and ½, frequencies f₀ and 2f₀. For random
+/// unit gradients the variance
 /// of one octave averaged over a lattice cell is `A²B` with the 1-D integrals
 /// `A = ∫₀¹ (w² + (1−w)²)`, `B = ∫₀¹ ((1−w)²u² + w²(1−u)²)` of the quintic fade `w(u)`; the sum
 /// is scaled by `amplitude / √(A²B·Σweight²)` so its standard deviation over the surface is
 /// `amplitude_k`. Its autocorrelation falls to 1/e at `scale_m` (f₀ set by
-/// `LATTICE_PER_SCALE`). About 30 ns per call in release builds.
+/// `LATTICE_PER_SCALE`). Deterministic for a seed, `Send + Sync`, no allocation per call.
 #[derive(Clone, Debug)]
 pub struct EmissionField {
     octaves: [Octave; OCTAVES],
@@ -1170,12 +1189,23 @@ impl EmissionField {
     }
 
     fn gradient_noise(&self, x: [f64; 3], key: u64) -> f64 {
-        let cell = x.map(f64::floor);
-        let u: [f64; 3] = std::array::from_fn(|k| x[k] - cell[k]);
-        let c = cell.map(|c| c as i64);
+        // `floor` is a library call on the baseline x86-64 target (no SSE4.1); truncation and a
+        // correction are not. Offsets keep coordinates far inside the i64 range.
+        let cell = x.map(|v| {
+            let t = v as i64;
+            t - i64::from((t as f64) > v)
+        });
+        let u: [f64; 3] = std::array::from_fn(|k| x[k] - cell[k] as f64);
         let w = u.map(fade);
-        let corner = |dx: i64, dy: i64, dz: i64| {
-            let g = &self.gradients[lattice_hash(c[0] + dx, c[1] + dy, c[2] + dz, key)];
+        // The hash of a vertex is a finaliser over the xor of one product per axis, so the
+        // products of the cell's two planes per axis are computed once.
+        let axis = |k: usize| {
+            let h = (cell[k] as u64).wrapping_mul(LATTICE_HASH_MULTIPLIERS[k]);
+            [h, h.wrapping_add(LATTICE_HASH_MULTIPLIERS[k])]
+        };
+        let (hx, hy, hz) = (axis(0), axis(1), axis(2));
+        let corner = |dx: usize, dy: usize, dz: usize| {
+            let g = &self.gradients[lattice_index(key ^ hx[dx] ^ hy[dy] ^ hz[dz])];
             g[0] * (u[0] - dx as f64) + g[1] * (u[1] - dy as f64) + g[2] * (u[2] - dz as f64)
         };
         let lerp = |a: f64, b: f64, t: f64| a + (b - a) * t;
@@ -1187,13 +1217,16 @@ impl EmissionField {
     }
 }
 
-/// A lattice vertex's gradient index: coordinates multiplied by odd constants, xored with the
-/// octave's key, then a multiply–xorshift finaliser.
-fn lattice_hash(x: i64, y: i64, z: i64, key: u64) -> usize {
-    let mut h = key
-        ^ (x as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15)
-        ^ (y as u64).wrapping_mul(0xC2B2_AE3D_27D4_EB4F)
-        ^ (z as u64).wrapping_mul(0x1656_67B1_9E37_79F9);
+/// Odd multipliers of the lattice coordinates in the vertex hash.
+const LATTICE_HASH_MULTIPLIERS: [u64; 3] = [
+    0x9E37_79B9_7F4A_7C15,
+    0xC2B2_AE3D_27D4_EB4F,
+    0x1656_67B1_9E37_79F9,
+];
+
+/// A lattice vertex's gradient index from `key ^ x·m₀ ^ y·m₁ ^ z·m₂`: a multiply–xorshift
+/// finaliser.
+fn lattice_index(mut h: u64) -> usize {
     h ^= h >> 32;
     h = h.wrapping_mul(0xD6E8_FEB8_6659_FD93);
     h ^= h >> 32;
