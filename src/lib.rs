@@ -23,6 +23,7 @@ pub mod render;
 pub mod report;
 pub mod scenario;
 pub mod sensor;
+pub mod thermal;
 
 #[doc(hidden)]
 pub mod testing;
