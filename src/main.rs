@@ -15,6 +15,7 @@ use vistir::report::plots::{Line3, SecondaryAxis, Series, plot_series, plot_traj
 use vistir::scenario::{BUILTIN, DEFAULT_SCENARIO, Scenario, TruthSeries, generate_truth};
 
 mod cli_image;
+mod cli_render;
 
 /// vistir: a testbench for navigating an inspector spacecraft around a target satellite with
 /// visible and thermal-infrared cameras, after the paper's six scenarios.
@@ -76,6 +77,12 @@ enum Command {
         #[command(flatten)]
         args: cli_image::FuseArgs,
     },
+    /// Render a scenario's frames (VIS and/or TIR) with the target, the thermal model and the
+    /// sensors: DIR/vis/NNNNNN.png, DIR/tir/NNNNNN.png (8-bit; 16-bit raw in raw/ beside them),
+    /// truth.csv and thermal.csv of those frames, contact_sheet.png, render.json.
+    ///
+    /// The output folder appears only when everything in it has been written.
+    Render(cli_render::RenderArgs),
     /// The target: export the procedural CloudSat-like model as OBJ + MTL + sidecar TOML, or
     /// print a model's counts and bounds.
     Target {
@@ -181,6 +188,7 @@ fn run(cli: Cli) -> Result<(), Failure> {
         Command::Image { action } => cli_image::run_image(action),
         Command::Fuse { action, args } => cli_image::run_fuse(action, args),
         Command::Target { action } => run_target(action),
+        Command::Render(args) => cli_render::run_render(args),
         Command::Truth {
             scenario,
             out,
@@ -250,7 +258,7 @@ fn run_target(action: TargetAction) -> Result<(), Failure> {
     Ok(())
 }
 
-fn generate_with_progress(s: &Scenario) -> anyhow::Result<TruthSeries> {
+pub(crate) fn generate_with_progress(s: &Scenario) -> anyhow::Result<TruthSeries> {
     let bar = ProgressBar::new(s.imu_sample_count() as u64);
     bar.set_style(
         ProgressStyle::with_template("{msg} [{bar:40}] {pos}/{len} IMU samples ({eta})")
@@ -273,7 +281,7 @@ fn range_extent(truth: &TruthSeries) -> (f64, f64) {
 }
 
 /// Writes one output file through a buffer, flushing it so a late write error is not lost.
-fn write_file(
+pub(crate) fn write_file(
     path: &Path,
     write: impl FnOnce(&mut BufWriter<std::fs::File>) -> std::io::Result<()>,
 ) -> anyhow::Result<()> {

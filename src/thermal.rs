@@ -123,7 +123,9 @@ pub enum ThermalError {
         value: f64,
         requirement: &'static str,
     },
-    #[error("part `{part}` (#{index}) has no triangles, so no surface to exchange heat through")]
+    #[error(
+        "part `{part}` (#{index}) has no triangles and no conductive link, so no way to exchange heat"
+    )]
     EmptyPart { part: String, index: usize },
     #[error("link #{link} (`{a}` – `{b}`): {reason}")]
     Link {
@@ -419,7 +421,10 @@ impl ThermalModel {
             sum.absorbing += optics.absorptivity * area;
             sum.emitting += optics.emissivity * area;
         }
-        if let Some(index) = triangle_count.iter().position(|&n| n == 0) {
+        // A part without surfaces is an internal node (the bus's core behind its blankets): it
+        // needs a conductive link, or it could never shed its heat.
+        let linked = |i: usize| target.links.iter().any(|l| l.a == i || l.b == i);
+        if let Some(index) = (0..parts.len()).find(|&i| triangle_count[i] == 0 && !linked(i)) {
             return Err(ThermalError::EmptyPart {
                 part: parts[index].name.clone(),
                 index,

@@ -8,6 +8,7 @@ pub mod earth;
 pub mod frame;
 pub mod mesh;
 pub mod obj;
+pub mod pipeline;
 pub mod planck;
 pub mod raster;
 pub mod target;

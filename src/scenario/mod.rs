@@ -50,6 +50,15 @@ pub struct Scenario {
     pub imu: ImuNoiseParams,
     #[serde(default)]
     pub seeds: Seeds,
+    /// How frames are rendered (samples per pixel, soft shadows, Earth light).
+    #[serde(default)]
+    pub render: crate::render::frame::RenderSettings,
+    /// The VIS and TIR detectors (exposure, noise, bloom, fixed pattern, 8-bit mapping).
+    #[serde(default)]
+    pub sensors: crate::render::pipeline::SensorSettings,
+    /// How the target's thermal network is integrated.
+    #[serde(default)]
+    pub thermal: crate::thermal::ThermalParams,
 }
 
 /// The target's orbit: circular at epoch, with the Keplerian circular speed.
@@ -568,6 +577,26 @@ impl Scenario {
                     format!("must be a finite angle within ±180°, got {v}"),
                 );
             }
+        }
+        if self.render.samples_per_pixel == 0 {
+            return bad("render.samples_per_pixel", "must be at least 1".into());
+        }
+        for (band, result) in [
+            ("vis", self.sensors.vis.validate()),
+            ("tir", self.sensors.tir.validate()),
+        ] {
+            if let Err(e) = result {
+                let field = match &e {
+                    crate::sensor::SensorError::Param { field, .. } => {
+                        format!("sensors.{band}.{field}")
+                    }
+                    _ => format!("sensors.{band}"),
+                };
+                return bad(&field, e.to_string());
+            }
+        }
+        if let Err(e) = self.thermal.validate() {
+            return bad("thermal", e.to_string());
         }
         self.imu
             .validate()

@@ -1,0 +1,63 @@
+//! Rendering one frame of `15m-range` (frame 0, sunlit, 15 m) with the CloudSat-like target:
+//! VIS 1024² and TIR 640×512 at 1 and 4 samples per pixel with shadow rays, radiance only (the
+//! sensors have their own bench rows), on the machine's threads (2 here). Also the sensors, and
+//! the thermal model over the whole scenario.
+//!
+//! Run with `cargo bench --bench render`; `ci/bench-report` runs Blender 3.4 Cycles on the same
+//! job (same mesh, camera, Sun, resolution and samples, direct light only) and writes the ratio.
+//! The goal: ≥ 10 VIS frames/s at 1 spp, and ≥ 20× Cycles.
+
+use criterion::{Criterion, criterion_group, criterion_main};
+use vistir::render::cloudsat;
+use vistir::render::frame::{camera_views, vis_light};
+use vistir::render::pipeline::{Bands, ScenarioRenderer};
+use vistir::render::trace::{Sampling, Scene};
+use vistir::render::vis::render_vis;
+use vistir::scenario::{Scenario, generate_truth};
+
+fn render(c: &mut Criterion) {
+    let mut s = Scenario::builtin("15m-range").unwrap();
+    let truth = generate_truth(&s, |_| {}).unwrap();
+    let scene = Scene::new(cloudsat());
+    let frame = &truth.frames[0];
+    let (vis_view, _) = camera_views(&s, frame);
+    let earth = vistir::render::earth::EarthParams::default();
+    let light = vis_light(&s, frame, &s.render, &earth);
+    let mut group = c.benchmark_group("render");
+    group.sample_size(10);
+    for spp in [1u32, 4] {
+        group.bench_function(format!("vis-1024-spp{spp}"), |b| {
+            b.iter(|| {
+                render_vis(
+                    &scene,
+                    &vis_view,
+                    &light,
+                    &Sampling {
+                        samples_per_pixel: spp,
+                        seed: 1,
+                    },
+                )
+            })
+        });
+    }
+    for spp in [1u32, 4] {
+        s.render.samples_per_pixel = spp;
+        let r = ScenarioRenderer::new(&s, &truth, cloudsat()).unwrap();
+        group.bench_function(format!("tir-640x512-spp{spp}-with-sensor"), |b| {
+            b.iter(|| r.render(0, Bands::Tir).unwrap())
+        });
+        if spp == 1 {
+            group.bench_function("vis+tir-frame-spp1-with-sensors", |b| {
+                b.iter(|| r.render(0, Bands::Both).unwrap())
+            });
+        }
+    }
+    s.render.samples_per_pixel = 1;
+    group.bench_function("thermal-and-setup-1661-frames", |b| {
+        b.iter(|| ScenarioRenderer::new(&s, &truth, cloudsat()).unwrap())
+    });
+    group.finish();
+}
+
+criterion_group!(benches, render);
+criterion_main!(benches);
