@@ -324,7 +324,7 @@ impl SensorFrame {
 
 /// Glare and bloom of over-exposed pixels (see the module doc for the equation).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
+#[serde(deny_unknown_fields, default)]
 pub struct BloomParams {
     /// Radiance above `threshold_fraction · full_scale_radiance` blooms, > 0 (1: only what the
     /// clip would lose).
@@ -358,7 +358,7 @@ impl Default for BloomParams {
 
 /// The VIS detector.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
+#[serde(deny_unknown_fields, default)]
 pub struct VisSensorParams {
     /// The fixed exposure: scene radiance that reaches the top raw code, W/(m²·sr), > 0.
     pub full_scale_radiance_w_m2_sr: f64,
@@ -647,7 +647,7 @@ impl VisSensor {
 /// equivalent at the reference temperature (one K is `R·dL/dT(T_ref)` DN); gains are fractions
 /// of the signal. All ≥ 0.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
+#[serde(deny_unknown_fields, default)]
 pub struct FpnParams {
     /// σ of the per-column offset (vertical streaks), K.
     pub column_offset_sigma_k: f64,
@@ -699,7 +699,7 @@ impl Default for Map8 {
 
 /// The TIR detector (an uncooled microbolometer, SPECS §10).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
+#[serde(deny_unknown_fields, default)]
 pub struct TirSensorParams {
     /// Short end of the spectral band, m (must match the renderer's band).
     pub band_lo_m: f64,

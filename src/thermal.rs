@@ -87,6 +87,9 @@ pub const T_SPACE_K: f64 = 3.0;
 pub const SPIN_UP_TOLERANCE_K: f64 = 0.01;
 /// Default cap on spin-up orbits; a node with τ of 20 orbits still converges within it.
 pub const MAX_SPIN_UP_ORBITS: usize = 400;
+/// Per-orbit contraction above which the spin-up extrapolates the slow tail (see
+/// [`ThermalModel::periodic_state`]).
+pub const SPIN_UP_EXTRAPOLATE_ABOVE: f64 = 0.9;
 /// Cube-map cells per face edge for grouping triangles by normal (cells ≲ 3.6° wide).
 pub const NORMAL_BINS_PER_CUBE_FACE: usize = 16;
 /// Temperature at which the step is sized to the fastest node: hotter than any sunlit surface
@@ -186,7 +189,7 @@ pub enum ThermalError {
 
 /// How the thermal network is integrated (one options struct, defaults in `Default`).
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
-#[serde(deny_unknown_fields)]
+#[serde(deny_unknown_fields, default)]
 pub struct ThermalParams {
     /// Longest RK4 substep, s, > 0.
     pub max_step_s: f64,
@@ -744,6 +747,17 @@ impl ThermalModel {
                 });
             }
             previous = residual;
+            // A slow node (time constant of many orbits: a heavy core on weak links) shrinks
+            // its change by only `ρ` per orbit. Its remaining geometric series is
+            // `Δ·ρ/(1 − ρ)`: jump there (Aitken's extrapolation along the last orbit's change),
+            // then measure the contraction afresh over the next two orbits.
+            if (SPIN_UP_EXTRAPOLATE_ABOVE..1.0).contains(&contraction) {
+                let gain = contraction / (1.0 - contraction);
+                for (t, s) in temps.iter_mut().zip(&start) {
+                    *t += (*t - s) * gain;
+                }
+                previous = f64::NAN;
+            }
         }
         Err(ThermalError::SpinUp {
             orbits: params.max_spin_up_orbits,

@@ -969,3 +969,47 @@ proptest! {
         }
     }
 }
+
+/// A heavy core on a weak link (the `two_boxes` fixture with its core at 2e4 J/K behind 0.2 W/K:
+/// a time constant of ≈ 18 orbits) contracts by only ρ ≈ 0.95 per orbit; the spin-up's
+/// extrapolation of the slow tail must land on the periodic state that brute force reaches after
+/// hundreds of orbits. (With the fixture's 1e5 J/K the plain iteration ran out of its 400
+/// orbits.)
+#[test]
+fn slow_nodes_spin_up_to_the_brute_force_periodic_state() {
+    let obj =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/targets/two_boxes.obj");
+    let mut target = vistir::render::load_obj(&obj).unwrap();
+    target.parts[0].heat_capacity_j_per_k = 2e4;
+    let model = ThermalModel::from_target(&target).unwrap();
+    let (s, truth) = scenario_truth();
+    let params = ThermalParams::default();
+    let inputs = scenario_heat_inputs(s, truth, &model, &EarthParams::default(), &params).unwrap();
+    let orbit = inputs
+        .first_period(orbital_period(s.semi_major_axis_m()))
+        .unwrap();
+    let spun = model.periodic_state(&orbit, &params).unwrap();
+    // Brute force: the orbit repeated from the same start until nothing moves.
+    let mut temps = model.steady_state(&orbit.mean()).unwrap();
+    for _ in 0..BRUTE_FORCE_ORBITS {
+        let h = model.propagate(&orbit, &temps, &params).unwrap();
+        temps = h.temperatures(h.len() - 1).to_vec();
+    }
+    let worst = spun
+        .temperatures_k
+        .iter()
+        .zip(&temps)
+        .map(|(a, b)| (a - b).abs())
+        .fold(0.0, f64::max);
+    println!(
+        "slow core: spin-up {} orbits (contraction {:.4}), brute force {BRUTE_FORCE_ORBITS}; worst difference {worst:.2e} K",
+        spun.orbits, spun.contraction
+    );
+    assert!(worst < SLOW_SPIN_UP_TOL_K, "{worst}");
+}
+
+/// Measured 2.2e-5 K (the spin-up's own tolerance is 0.01 K).
+const SLOW_SPIN_UP_TOL_K: f64 = 1e-4;
+
+/// ≈ 30 time constants of the slow core: e^-30 of the start-up error is left.
+const BRUTE_FORCE_ORBITS: usize = 540;

@@ -50,6 +50,8 @@ impl Bands {
 pub enum RenderError {
     #[error("thermal model: {0}")]
     Thermal(#[from] ThermalError),
+    #[error("truth for the thermal model's orbit: {0}")]
+    Truth(#[from] crate::scenario::TruthError),
     #[error("sensor: {0}")]
     Sensor(#[from] SensorError),
     #[error("render.samples_per_pixel must be at least 1")]
@@ -110,7 +112,19 @@ impl<'a> ScenarioRenderer<'a> {
             earth.olr_w_m2 = 0.0;
         }
         let model = ThermalModel::from_target(&target)?;
-        let thermal = scenario_temperatures(scenario, truth, &model, &earth, &scenario.thermal)?;
+        // The thermal state is periodic over an orbit: a scenario shorter than one is extended
+        // to a whole orbit for the thermal model alone (its first frames are the same frames).
+        let period = crate::orbit::orbital_period(scenario.semi_major_axis_m());
+        let span = truth.frames.last().map_or(0.0, |f| f.t);
+        let thermal = if span < period {
+            let frame_s = 1.0 / scenario.timing.image_rate_hz;
+            let mut longer = scenario.clone();
+            longer.duration_s = (period / frame_s).ceil() * frame_s;
+            let long_truth = crate::scenario::generate_truth(&longer, |_| {})?;
+            scenario_temperatures(&longer, &long_truth, &model, &earth, &scenario.thermal)?
+        } else {
+            scenario_temperatures(scenario, truth, &model, &earth, &scenario.thermal)?
+        };
         let emission = EmissionField::new(
             &target.emission_texture,
             mix64(scenario.seeds.render ^ 0xe11),
