@@ -23,6 +23,7 @@ fn render(c: &mut Criterion) {
     let (vis_view, _) = camera_views(&s, frame);
     let earth = vistir::render::earth::EarthParams::default();
     let light = vis_light(&s, frame, &s.render, &earth);
+    write_cycles_jobs(&scene, &vis_view, frame.sun_target.raw().normalize());
     let mut group = c.benchmark_group("render");
     group.sample_size(10);
     for spp in [1u32, 4] {
@@ -57,6 +58,58 @@ fn render(c: &mut Criterion) {
         b.iter(|| ScenarioRenderer::new(&s, &truth, cloudsat()).unwrap())
     });
     group.finish();
+}
+
+/// The same VIS job for Blender's Cycles (reference/blender_render.py): mesh, camera, Sun,
+/// resolution, samples and materials (diffuse and GGX lobes), direct light, in
+/// `target/bench-render-cycles/`. `ci/bench-report` renders them and reports the ratio. Cycles
+/// gets no Earth albedo (it has no equivalent light), which only makes its job lighter.
+fn write_cycles_jobs(
+    scene: &Scene,
+    view: &vistir::render::trace::View,
+    sun: nalgebra::Vector3<f64>,
+) {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("target/bench-render-cycles");
+    std::fs::create_dir_all(&dir).unwrap();
+    vistir::render::write_obj(&scene.target, &dir, "cloudsat").unwrap();
+    let k = view.intrinsics;
+    let iso = view.target_from_cam.isometry();
+    let r = iso.rotation.to_rotation_matrix().into_inner();
+    let materials: serde_json::Map<String, serde_json::Value> = scene
+        .target
+        .materials
+        .iter()
+        .map(|m| {
+            (
+                m.name.clone(),
+                serde_json::json!({"diffuse": m.vis.diffuse, "specular": m.vis.specular, "roughness": m.vis.roughness}),
+            )
+        })
+        .collect();
+    for spp in [1u32, 4] {
+        let job = serde_json::json!({
+            "obj": dir.join("cloudsat.obj"),
+            "materials": materials,
+            "width": k.width, "height": k.height,
+            "fx": k.fx, "fy": k.fy, "cx": k.cx, "cy": k.cy,
+            "target_from_cam": {
+                "rotation": [[r[(0, 0)], r[(0, 1)], r[(0, 2)]], [r[(1, 0)], r[(1, 1)], r[(1, 2)]], [r[(2, 0)], r[(2, 1)], r[(2, 2)]]],
+                "translation": [iso.translation.x, iso.translation.y, iso.translation.z],
+            },
+            "sun_dir": [sun.x, sun.y, sun.z],
+            "sun_irradiance_w_m2": 1361.0,
+            "sun_angle_deg": 0.5332,
+            "samples": spp, "seed": 0, "threads": 2,
+            "pixel_filter": "box",
+            "output": dir.join(format!("spp{spp}.f32")),
+            "repeat": 3,
+        });
+        std::fs::write(
+            dir.join(format!("job_spp{spp}.json")),
+            serde_json::to_string_pretty(&job).unwrap(),
+        )
+        .unwrap();
+    }
 }
 
 criterion_group!(benches, render);
