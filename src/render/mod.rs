@@ -11,6 +11,7 @@ pub mod obj;
 pub mod pipeline;
 pub mod planck;
 pub mod raster;
+pub mod shadow;
 pub mod target;
 pub mod tir;
 pub mod trace;

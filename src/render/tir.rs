@@ -13,6 +13,7 @@
 use nalgebra::Vector3;
 
 use super::earth::EarthIrradianceMap;
+use super::shadow::ShadowGrid;
 use super::trace::{Sampling, Scene, SurfaceHit, Traced, View, trace};
 
 /// The thermal state and light of one frame.
@@ -34,7 +35,12 @@ pub struct TirLight<'a> {
 }
 
 /// In-band radiance leaving a surface point towards the camera.
-pub fn radiance(scene: &Scene, light: &TirLight, hit: &SurfaceHit) -> f32 {
+pub fn radiance(
+    scene: &Scene,
+    light: &TirLight,
+    sun_grid: Option<&ShadowGrid>,
+    hit: &SurfaceHit,
+) -> f32 {
     let eps = scene.target.materials[hit.material].thermal.emissivity;
     let t = light.part_temperature_k[hit.part] + (light.texture)(&hit.point);
     let mut l = eps * (light.band_radiance)(t.max(0.0));
@@ -48,7 +54,7 @@ pub fn radiance(scene: &Scene, light: &TirLight, hit: &SurfaceHit) -> f32 {
         let nl = n.dot(&light.sun_dir);
         if light.sun_band_irradiance_w_m2 > 0.0
             && nl > 0.0
-            && !scene.shadowed(&hit.point, n, &light.sun_dir)
+            && !scene.shadowed_with(sun_grid, &hit.point, n, &light.sun_dir)
         {
             e += light.sun_band_irradiance_w_m2 * nl;
         }
@@ -59,5 +65,9 @@ pub fn radiance(scene: &Scene, light: &TirLight, hit: &SurfaceHit) -> f32 {
 
 /// Renders the TIR radiance image of `view`.
 pub fn render_tir(scene: &Scene, view: &View, light: &TirLight, sampling: &Sampling) -> Traced {
-    trace(scene, view, sampling, |hit, _| radiance(scene, light, hit))
+    let grid =
+        (light.sun_band_irradiance_w_m2 > 0.0).then(|| scene.shadow_grid(&light.sun_dir, 0.0));
+    trace(scene, view, sampling, |hit, _| {
+        radiance(scene, light, grid.as_ref(), hit)
+    })
 }

@@ -46,6 +46,33 @@ impl Scene {
         self.normals[triangle]
     }
 
+    /// [`Self::shadowed`], first asking `grid` (made for rays around `dir`) whether the point is
+    /// certainly clear.
+    pub fn shadowed_with(
+        &self,
+        grid: Option<&super::shadow::ShadowGrid>,
+        point: &Vector3<f64>,
+        normal: &Vector3<f64>,
+        dir: &Vector3<f64>,
+    ) -> bool {
+        if grid.is_some_and(|g| g.clear(point)) {
+            return false;
+        }
+        self.shadowed(point, normal, dir)
+    }
+
+    /// A [`super::shadow::ShadowGrid`] of this scene for shadow rays within `cone_radius` of
+    /// `dir`.
+    pub fn shadow_grid(&self, dir: &Vector3<f64>, cone_radius: f64) -> super::shadow::ShadowGrid {
+        super::shadow::ShadowGrid::new(
+            &self.target.mesh,
+            &self.normals,
+            dir,
+            cone_radius,
+            SHADOW_OFFSET_M,
+        )
+    }
+
     /// Whether anything of the target lies between `point` (offset off its surface along
     /// `normal`) and direction `dir` to infinity.
     pub fn shadowed(

@@ -19,6 +19,7 @@ use nalgebra::Vector3;
 
 use super::earth::{EarthIrradianceMap, EarthLight, EarthParams};
 use super::mesh::VisOptics;
+use super::shadow::ShadowGrid;
 use super::trace::{SampleRng, Sampling, Scene, SurfaceHit, Traced, View, trace};
 use crate::scenario::Truth;
 
@@ -131,8 +132,40 @@ fn in_cone(axis: &Vector3<f64>, radius: f64, rng: &mut SampleRng) -> Vector3<f64
     cos * axis + sin * (phi.cos() * u + phi.sin() * w)
 }
 
+/// Shortcuts for the shadow rays of one frame ([`super::shadow`]): one grid for the Sun's disc,
+/// one for the Earth's albedo direction.
+#[derive(Clone, Debug, Default)]
+pub struct VisShadows {
+    pub sun: Option<ShadowGrid>,
+    pub earth: Option<ShadowGrid>,
+}
+
+impl VisShadows {
+    pub fn new(scene: &Scene, light: &VisLight) -> Self {
+        match light {
+            VisLight::FullyLit { .. } => Self::default(),
+            VisLight::Natural {
+                sun_dir,
+                sun_irradiance_w_m2,
+                sun_angular_radius_rad,
+                earth,
+            } => Self {
+                sun: (*sun_irradiance_w_m2 > 0.0)
+                    .then(|| scene.shadow_grid(sun_dir, *sun_angular_radius_rad)),
+                earth: earth.as_ref().map(|e| scene.shadow_grid(&e.direction, 0.0)),
+            },
+        }
+    }
+}
+
 /// Radiance (W/(m²·sr)) leaving a surface point towards the camera.
-pub fn radiance(scene: &Scene, light: &VisLight, hit: &SurfaceHit, rng: &mut SampleRng) -> f32 {
+pub fn radiance(
+    scene: &Scene,
+    light: &VisLight,
+    shadows: &VisShadows,
+    hit: &SurfaceHit,
+    rng: &mut SampleRng,
+) -> f32 {
     let optics = &scene.target.materials[hit.material].vis;
     let (n, v) = (&hit.normal, &hit.to_camera);
     match light {
@@ -149,13 +182,15 @@ pub fn radiance(scene: &Scene, light: &VisLight, hit: &SurfaceHit, rng: &mut Sam
             let nl = n.dot(sun_dir);
             if *sun_irradiance_w_m2 > 0.0 && nl > 0.0 {
                 let aim = in_cone(sun_dir, *sun_angular_radius_rad, rng);
-                if !scene.shadowed(&hit.point, n, &aim) {
+                if !scene.shadowed_with(shadows.sun.as_ref(), &hit.point, n, &aim) {
                     l_out += sun_irradiance_w_m2 * nl * brdf(optics, n, sun_dir, v);
                 }
             }
             if let Some(earth) = earth {
                 let e = earth.map.lookup(n).albedo_w_m2;
-                if e > 0.0 && !scene.shadowed(&hit.point, n, &earth.direction) {
+                if e > 0.0
+                    && !scene.shadowed_with(shadows.earth.as_ref(), &hit.point, n, &earth.direction)
+                {
                     l_out += e * optics.diffuse / std::f64::consts::PI;
                 }
             }
@@ -166,7 +201,8 @@ pub fn radiance(scene: &Scene, light: &VisLight, hit: &SurfaceHit, rng: &mut Sam
 
 /// Renders the VIS radiance image of `view`.
 pub fn render_vis(scene: &Scene, view: &View, light: &VisLight, sampling: &Sampling) -> Traced {
+    let shadows = VisShadows::new(scene, light);
     trace(scene, view, sampling, |hit, rng| {
-        radiance(scene, light, hit, rng)
+        radiance(scene, light, &shadows, hit, rng)
     })
 }
