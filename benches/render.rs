@@ -9,6 +9,7 @@
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use vistir::render::cloudsat;
+use vistir::render::cycles::{CyclesJob, cycles_job};
 use vistir::render::frame::{camera_views, vis_light};
 use vistir::render::pipeline::{Bands, ScenarioRenderer};
 use vistir::render::trace::{Sampling, Scene};
@@ -72,38 +73,21 @@ fn write_cycles_jobs(
     let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("target/bench-render-cycles");
     std::fs::create_dir_all(&dir).unwrap();
     vistir::render::write_obj(&scene.target, &dir, "cloudsat").unwrap();
-    let k = view.intrinsics;
-    let iso = view.target_from_cam.isometry();
-    let r = iso.rotation.to_rotation_matrix().into_inner();
-    let materials: serde_json::Map<String, serde_json::Value> = scene
-        .target
-        .materials
-        .iter()
-        .map(|m| {
-            (
-                m.name.clone(),
-                serde_json::json!({"diffuse": m.vis.diffuse, "specular": m.vis.specular, "roughness": m.vis.roughness}),
-            )
-        })
-        .collect();
     for spp in [1u32, 4] {
-        let job = serde_json::json!({
-            "obj": dir.join("cloudsat.obj"),
-            "materials": materials,
-            "width": k.width, "height": k.height,
-            "fx": k.fx, "fy": k.fy, "cx": k.cx, "cy": k.cy,
-            "target_from_cam": {
-                "rotation": [[r[(0, 0)], r[(0, 1)], r[(0, 2)]], [r[(1, 0)], r[(1, 1)], r[(1, 2)]], [r[(2, 0)], r[(2, 1)], r[(2, 2)]]],
-                "translation": [iso.translation.x, iso.translation.y, iso.translation.z],
+        let (obj, output) = (dir.join("cloudsat.obj"), dir.join(format!("spp{spp}.f32")));
+        let job = cycles_job(
+            view,
+            &scene.target.materials,
+            &CyclesJob {
+                obj: &obj,
+                sun_dir: sun,
+                sun_irradiance_w_m2: 1361.0,
+                sun_angular_radius_rad: vistir::render::vis::SUN_ANGULAR_RADIUS_RAD,
+                samples: spp,
+                repeat: 3,
+                output: &output,
             },
-            "sun_dir": [sun.x, sun.y, sun.z],
-            "sun_irradiance_w_m2": 1361.0,
-            "sun_angle_deg": 0.5332,
-            "samples": spp, "seed": 0, "threads": 2,
-            "pixel_filter": "box",
-            "output": dir.join(format!("spp{spp}.f32")),
-            "repeat": 3,
-        });
+        );
         std::fs::write(
             dir.join(format!("job_spp{spp}.json")),
             serde_json::to_string_pretty(&job).unwrap(),

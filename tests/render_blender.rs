@@ -13,6 +13,7 @@ use std::process::Command;
 
 use nalgebra::Vector3;
 use vistir::camera::Intrinsics;
+use vistir::render::cycles::{CyclesJob, cycles_job};
 use vistir::render::trace::{Sampling, Scene, View};
 use vistir::render::vis::{VisLight, render_vis};
 use vistir::render::{cloudsat, write_obj};
@@ -105,30 +106,21 @@ fn vis_matches_cycles_on_cloudsat() {
                 seed: 3,
             },
         );
-        let iso = view.target_from_cam.isometry();
-        let r = iso.rotation.to_rotation_matrix().into_inner();
         let out = dir.path().join(format!("{}.f32", case.name));
-        let materials: serde_json::Map<String, serde_json::Value> = model
-            .materials
-            .iter()
-            .map(|m| (m.name.clone(), serde_json::json!({"diffuse": m.vis.diffuse, "specular": 0.0, "roughness": 0.5})))
-            .collect();
-        let job = serde_json::json!({
-            "obj": dir.path().join("cloudsat.obj"),
-            "materials": materials,
-            "width": SIZE, "height": SIZE,
-            "fx": k.fx, "fy": k.fy, "cx": k.cx, "cy": k.cy,
-            "target_from_cam": {
-                "rotation": [[r[(0, 0)], r[(0, 1)], r[(0, 2)]], [r[(1, 0)], r[(1, 1)], r[(1, 2)]], [r[(2, 0)], r[(2, 1)], r[(2, 2)]]],
-                "translation": [iso.translation.x, iso.translation.y, iso.translation.z],
+        let obj = dir.path().join("cloudsat.obj");
+        let job = cycles_job(
+            &view,
+            &model.materials,
+            &CyclesJob {
+                obj: &obj,
+                sun_dir: sun,
+                sun_irradiance_w_m2: 1361.0,
+                sun_angular_radius_rad: 0.0,
+                samples: SPP,
+                repeat: 1,
+                output: &out,
             },
-            "sun_dir": [sun.x, sun.y, sun.z],
-            "sun_irradiance_w_m2": 1361.0,
-            "sun_angle_deg": 0.0,
-            "samples": SPP, "seed": 0, "threads": 2,
-            "pixel_filter": "box",
-            "output": out,
-        });
+        );
         let job_path = dir.path().join(format!("{}.json", case.name));
         std::fs::write(&job_path, serde_json::to_string_pretty(&job).unwrap()).unwrap();
         let run = Command::new(&blender)

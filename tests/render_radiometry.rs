@@ -45,27 +45,8 @@ fn model(mesh: Mesh) -> TargetModel {
     }
 }
 
-/// A closed, outward-wound box.
 fn cuboid(mesh: &mut Mesh, lo: [f64; 3], hi: [f64; 3]) {
-    let v: Vec<u32> = (0..8)
-        .map(|i| {
-            mesh.push_vertex(Vector3::new(
-                if i & 1 == 0 { lo[0] } else { hi[0] },
-                if i & 2 == 0 { lo[1] } else { hi[1] },
-                if i & 4 == 0 { lo[2] } else { hi[2] },
-            ))
-        })
-        .collect();
-    for q in [
-        [0, 2, 3, 1],
-        [4, 5, 7, 6],
-        [0, 1, 5, 4],
-        [2, 6, 7, 3],
-        [0, 4, 6, 2],
-        [1, 3, 7, 5],
-    ] {
-        mesh.push_quad(q.map(|i| v[i]), 0, 0);
-    }
+    mesh.push_box(Vector3::from(lo), Vector3::from(hi), 0, 0);
 }
 
 /// A unit-radius icosphere with `levels` subdivisions, outward wound.

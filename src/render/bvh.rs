@@ -434,40 +434,14 @@ mod tests {
     use rand::{Rng, SeedableRng};
     use rand_chacha::ChaCha8Rng;
 
-    /// A closed, outward-wound box.
-    fn cuboid(mesh: &mut Mesh, lo: [f64; 3], hi: [f64; 3]) {
-        let v: Vec<u32> = (0..8)
-            .map(|i| {
-                mesh.push_vertex(Vector3::new(
-                    if i & 1 == 0 { lo[0] } else { hi[0] },
-                    if i & 2 == 0 { lo[1] } else { hi[1] },
-                    if i & 4 == 0 { lo[2] } else { hi[2] },
-                ))
-            })
-            .collect();
-        for q in [
-            [0, 2, 3, 1],
-            [4, 5, 7, 6],
-            [0, 1, 5, 4],
-            [2, 6, 7, 3],
-            [0, 4, 6, 2],
-            [1, 3, 7, 5],
-        ] {
-            mesh.push_quad(q.map(|i| v[i]), 0, 0);
-        }
-    }
-
     fn random_boxes(seed: u64, n: usize) -> Mesh {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let mut mesh = Mesh::default();
         for _ in 0..n {
             let c: [f64; 3] = std::array::from_fn(|_| rng.random_range(-3.0..3.0));
             let h: [f64; 3] = std::array::from_fn(|_| rng.random_range(0.02..0.5));
-            cuboid(
-                &mut mesh,
-                std::array::from_fn(|k| c[k] - h[k]),
-                std::array::from_fn(|k| c[k] + h[k]),
-            );
+            let (c, h) = (Vector3::from(c), Vector3::from(h));
+            mesh.push_box(c - h, c + h, 0, 0);
         }
         mesh
     }
@@ -519,7 +493,7 @@ mod tests {
     #[test]
     fn back_faces_are_culled_and_a_box_shadows_from_inside_out_only() {
         let mut mesh = Mesh::default();
-        cuboid(&mut mesh, [-1.0; 3], [1.0; 3]);
+        mesh.push_box(Vector3::repeat(-1.0), Vector3::repeat(1.0), 0, 0);
         let bvh = Bvh::build(&mesh);
         let from_outside = Ray {
             origin: [0.0, 0.0, -5.0],

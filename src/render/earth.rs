@@ -80,13 +80,7 @@ impl EarthLight {
         let sin_theta = (R_EARTH / distance_m).clamp(0.0, 1.0);
         let cos_theta = (1.0 - sin_theta * sin_theta).sqrt();
         // An orthonormal pair perpendicular to e.
-        let helper = if e.x.abs() < 0.9 {
-            Vector3::x()
-        } else {
-            Vector3::y()
-        };
-        let u = e.cross(&helper).normalize();
-        let v = e.cross(&u);
+        let (u, v) = super::perpendicular_pair(&e);
         let azimuths = 2 * rings.max(1);
         let rings = rings.max(1);
         let d_mu = (1.0 - cos_theta) / rings as f64;

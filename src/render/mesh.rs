@@ -87,6 +87,31 @@ impl Mesh {
         self.push_triangle([v[0], v[2], v[3]], material, part);
     }
 
+    /// Appends the closed, outward-wound axis-aligned box from `lo` to `hi` (12 triangles).
+    pub fn push_box(&mut self, lo: Vector3<f64>, hi: Vector3<f64>, material: u16, part: u16) {
+        let c: Vec<u32> = (0..8)
+            .map(|k| {
+                let pick = |bit: usize, l: f64, h: f64| if k & bit != 0 { h } else { l };
+                self.push_vertex(Vector3::new(
+                    pick(4, lo.x, hi.x),
+                    pick(2, lo.y, hi.y),
+                    pick(1, lo.z, hi.z),
+                ))
+            })
+            .collect();
+        // c[xyz as bits]: −x, +x, −y, +y, −z, +z, each counter-clockwise seen from outside.
+        for q in [
+            [0, 1, 3, 2],
+            [4, 6, 7, 5],
+            [0, 4, 5, 1],
+            [2, 3, 7, 6],
+            [0, 2, 6, 4],
+            [1, 5, 7, 3],
+        ] {
+            self.push_quad(q.map(|i| c[i]), material, part);
+        }
+    }
+
     /// Appends every vertex and triangle of `other`, its indices shifted.
     pub fn append(&mut self, other: &Mesh) {
         let base = self.positions.len() as u32;

@@ -4,6 +4,7 @@
 //! [`trace`]), what each band sees ([`vis`], [`tir`]) and a scenario's frames ([`frame`]).
 
 pub mod bvh;
+pub mod cycles;
 pub mod earth;
 pub mod frame;
 pub mod mesh;
@@ -16,6 +17,19 @@ pub mod target;
 pub mod tir;
 pub mod trace;
 pub mod vis;
+
+/// Two unit vectors that make a right-handed orthonormal frame `(u, v, axis)` with unit `axis`.
+pub fn perpendicular_pair(
+    axis: &nalgebra::Vector3<f64>,
+) -> (nalgebra::Vector3<f64>, nalgebra::Vector3<f64>) {
+    let helper = if axis.x.abs() < 0.9 {
+        nalgebra::Vector3::x()
+    } else {
+        nalgebra::Vector3::y()
+    };
+    let u = axis.cross(&helper).normalize();
+    (u, axis.cross(&u))
+}
 
 pub use mesh::{
     EmissionTexture, Link, Material, Mesh, Part, TargetModel, ThermalOptics, Triangle, VisOptics,

@@ -49,13 +49,7 @@ impl ShadowGrid {
         margin: f64,
     ) -> Self {
         let dir = dir.normalize();
-        let helper = if dir.x.abs() < 0.9 {
-            Vector3::x()
-        } else {
-            Vector3::y()
-        };
-        let u = dir.cross(&helper).normalize();
-        let v = dir.cross(&u);
+        let (u, v) = super::perpendicular_pair(&dir);
         let proj: Vec<(f64, f64, f64)> = mesh
             .positions
             .iter()

@@ -275,8 +275,7 @@ pub fn cloudsat_with(seed: u64, options: &CloudsatOptions) -> Result<TargetModel
         } else {
             (-hx, -hx + t)
         };
-        push_box(
-            &mut b.mesh,
+        b.mesh.push_box(
             V3::new(x0, radiator.0[0], radiator.0[1]),
             V3::new(x1, radiator.1[0], radiator.1[1]),
             material,
@@ -305,8 +304,7 @@ pub fn cloudsat_with(seed: u64, options: &CloudsatOptions) -> Result<TargetModel
     // isolating bracket: 0.5 W/K), S-band antenna (0.5 kg, passive: 0.2 W/K).
     let boxes = b.part("electronics_box", 1.08e4, 20.0);
     b.link(core, boxes, 1.0);
-    push_box(
-        &mut b.mesh,
+    b.mesh.push_box(
         V3::new(0.77, -0.87, hz - 0.01),
         V3::new(1.13, -0.57, hz + 0.20),
         WHITE,
@@ -314,8 +312,7 @@ pub fn cloudsat_with(seed: u64, options: &CloudsatOptions) -> Result<TargetModel
     );
     let tracker = b.part("star_tracker", 2.7e3, 8.0);
     b.link(core, tracker, 0.5);
-    push_box(
-        &mut b.mesh,
+    b.mesh.push_box(
         V3::new(-0.90, 0.50, -hz - 0.16),
         V3::new(-0.70, 0.70, -hz + 0.01),
         BLACK,
@@ -755,31 +752,6 @@ fn antenna(mesh: &mut Mesh, options: &CloudsatOptions, dish: u16, feed: u16) {
             BLACK,
             feed,
         );
-    }
-}
-
-/// An axis-aligned box from `lo` to `hi`.
-fn push_box(mesh: &mut Mesh, lo: V3, hi: V3, material: u16, part: u16) {
-    let c: Vec<u32> = (0..8)
-        .map(|k| {
-            let pick = |bit: usize, l: f64, h: f64| if k & bit != 0 { h } else { l };
-            mesh.push_vertex(V3::new(
-                pick(4, lo.x, hi.x),
-                pick(2, lo.y, hi.y),
-                pick(1, lo.z, hi.z),
-            ))
-        })
-        .collect();
-    // c[xyz as bits]: −x, +x, −y, +y, −z, +z, each counter-clockwise seen from outside.
-    for q in [
-        [0, 1, 3, 2],
-        [4, 6, 7, 5],
-        [0, 4, 5, 1],
-        [2, 3, 7, 6],
-        [0, 2, 6, 4],
-        [1, 5, 7, 3],
-    ] {
-        mesh.push_quad(q.map(|i| c[i]), material, part);
     }
 }
 

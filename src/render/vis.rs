@@ -122,13 +122,7 @@ fn in_cone(axis: &Vector3<f64>, radius: f64, rng: &mut SampleRng) -> Vector3<f64
     let cos = 1.0 - rng.uniform() * (1.0 - cos_max);
     let sin = (1.0 - cos * cos).max(0.0).sqrt();
     let phi = std::f64::consts::TAU * rng.uniform();
-    let helper = if axis.x.abs() < 0.9 {
-        Vector3::x()
-    } else {
-        Vector3::y()
-    };
-    let u = axis.cross(&helper).normalize();
-    let w = axis.cross(&u);
+    let (u, w) = super::perpendicular_pair(&axis);
     cos * axis + sin * (phi.cos() * u + phi.sin() * w)
 }
 
