@@ -1013,3 +1013,82 @@ const SLOW_SPIN_UP_TOL_K: f64 = 1e-4;
 
 /// ≈ 30 time constants of the slow core: e^-30 of the start-up error is left.
 const BRUTE_FORCE_ORBITS: usize = 540;
+
+/// The shipped CloudSat-like model (`render::cloudsat`) in the 15m-range scenario: its wings
+/// cool fast after the first eclipse entry and its bus core slowly, and the MLI blankets, which
+/// hold little heat, cool fast too. Plotted beside the test model's figure.
+#[test]
+fn the_shipped_model_cools_its_wings_fast_and_its_core_slowly_in_eclipse() {
+    let (s, truth) = scenario_truth();
+    let model = ThermalModel::from_target(&vistir::render::cloudsat()).unwrap();
+    let history = scenario_temperatures(
+        s,
+        truth,
+        &model,
+        &EarthParams::default(),
+        &ThermalParams::default(),
+    )
+    .unwrap();
+    let node = |name: &str| model.node_index(name).unwrap();
+    let (core, wing, mli) = (node("bus_core"), node("wing_py"), node("mli_px"));
+    let lit = |k: usize| truth.frames[k].lit_fraction;
+    let entry = (1..truth.frames.len())
+        .find(|&k| lit(k - 1) >= 0.5 && lit(k) < 0.5)
+        .unwrap();
+    let start = (0..entry).rev().find(|&k| lit(k) > 0.999).unwrap();
+    let later = start + 60;
+    let change = |n: usize| history.temperature(later, n) - history.temperature(start, n);
+    println!(
+        "shipped model, 10 min into eclipse: wing {:+.1} K (from {:.1}), MLI +x {:+.1} K (from {:.1}), bus core {:+.3} K (from {:.2})",
+        change(wing),
+        history.temperature(start, wing),
+        change(mli),
+        history.temperature(start, mli),
+        change(core),
+        history.temperature(start, core)
+    );
+    assert!(-change(wing) > SHIPPED_WING_MIN_DROP_K);
+    assert!(change(core).abs() < SHIPPED_CORE_MAX_CHANGE_K);
+    let dir = std::path::Path::new(env!("CARGO_TARGET_TMPDIR")).join("thermal");
+    std::fs::create_dir_all(&dir).unwrap();
+    let hours = |n: usize| -> Vec<(f64, f64)> {
+        history
+            .node_series(n)
+            .into_iter()
+            .map(|(t, v)| (t / 3600.0, v))
+            .collect()
+    };
+    let (c, w, m) = (hours(core), hours(wing), hours(mli));
+    let stem = dir.join("cloudsat_15m_range_temperatures");
+    plot_series(
+        &stem,
+        "vistir's CloudSat-like model, 15 m range scenario",
+        "time (h)",
+        "temperature (K)",
+        &[
+            Series {
+                label: "bus core",
+                points: &c,
+                color: plotters::style::RGBColor(200, 40, 40),
+            },
+            Series {
+                label: "wing +y",
+                points: &w,
+                color: plotters::style::RGBColor(30, 90, 200),
+            },
+            Series {
+                label: "MLI +x",
+                points: &m,
+                color: plotters::style::RGBColor(40, 150, 60),
+            },
+        ],
+        None,
+    )
+    .unwrap();
+    println!("plot: {}.png", stem.display());
+}
+
+/// Measured on the shipped model: the wing drops 101.0 K and the core 0.204 K in the first
+/// 10 min of eclipse; bounds just inside.
+const SHIPPED_WING_MIN_DROP_K: f64 = 95.0;
+const SHIPPED_CORE_MAX_CHANGE_K: f64 = 0.25;
