@@ -6,8 +6,10 @@
 //! aims its shadow ray at a random point of the disc, so shadow edges are soft and the
 //! penumbra width is right. The Earth's reflected sunlight comes from [`super::earth`] as
 //! irradiance on the surface's normal, shadowed by one ray towards the albedo-weighted mean
-//! direction of the sunlit Earth (a single-direction visibility for an extended source: exact
-//! on surfaces that see the whole cap, approximate in concave corners). The Earth is never drawn.
+//! direction of the sunlit Earth when the surface faces that direction (a single-direction
+//! visibility for an extended source: exact on surfaces that see the whole cap, approximate in
+//! concave corners; a surface facing away sees only the cap's edge on its side and counts as
+//! unshadowed). The Earth is never drawn.
 //! **Fully lit** replaces both with the Sun's irradiance arriving from the camera itself: no
 //! shadow can be seen, and eclipse does not apply.
 //!
@@ -182,8 +184,18 @@ pub fn radiance(
             }
             if let Some(earth) = earth {
                 let e = earth.map.lookup(n).albedo_w_m2;
+                // One shadow ray towards the albedo-weighted direction, for surfaces that face
+                // it; a surface facing away sees only the cap's edge on its own side, which a ray
+                // through its own body cannot judge, so it counts as unshadowed.
+                let faces = n.dot(&earth.direction) > 0.0;
                 if e > 0.0
-                    && !scene.shadowed_with(shadows.earth.as_ref(), &hit.point, n, &earth.direction)
+                    && !(faces
+                        && scene.shadowed_with(
+                            shadows.earth.as_ref(),
+                            &hit.point,
+                            n,
+                            &earth.direction,
+                        ))
                 {
                     l_out += e * optics.diffuse / std::f64::consts::PI;
                 }
