@@ -367,8 +367,16 @@ fn check_values(
 ) -> Result<(), ObjError> {
     // A name must survive an OBJ line (`o NAME`, `usemtl NAME`), which tobj trims.
     let bad_name = |n: &str| n.is_empty() || n.trim() != n || n.chars().any(char::is_control);
-    if name.is_empty() {
-        return Err(invalid("name".into(), "must not be empty".into()));
+    // The model's name also heads the OBJ and MTL files in a comment line: a line break in it
+    // would write lines of its own there (found by the `obj_parse` fuzz target).
+    if bad_name(name) {
+        return Err(invalid(
+            "name".into(),
+            format!(
+                "`{}` must be non-empty, without control characters (line breaks) or surrounding spaces",
+                name.escape_debug()
+            ),
+        ));
     }
     // What a number may be: [0, 1], (0, 1], > 0 or ≥ 0, and always finite.
     #[derive(Clone, Copy)]
