@@ -334,9 +334,10 @@ fn raster_visibility_agrees_with_the_hierarchy() {
     let covered = a.coverage.data().iter().filter(|&&c| c > 0.0).count();
     println!("{differ} of {covered} covered pixels differ between raster and hierarchy visibility");
     assert!(covered > 10_000);
-    assert!(differ <= RASTER_DIFFER_MAX_PX, "{differ}");
+    // Only a sample within rounding of an edge shared by two triangles could differ; measured
+    // 0 of 25,242, so none may.
+    assert_eq!(
+        differ, 0,
+        "pixels whose mean triangle id differs between the two methods"
+    );
 }
-
-/// Pixels whose mean triangle id may differ between the two visibility methods. Only a sample
-/// within rounding of an edge shared by two triangles could differ; measured 0 of 25,242.
-const RASTER_DIFFER_MAX_PX: usize = 0;

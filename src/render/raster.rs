@@ -16,6 +16,9 @@ use rayon::prelude::*;
 use super::trace::Scene;
 use crate::camera::Intrinsics;
 
+/// One band's rows of hits, with its first row.
+type Band = (usize, Vec<Option<(f64, u32)>>);
+
 /// Rows per parallel band.
 const BAND_ROWS: usize = 16;
 /// Nearest depth a rasterised vertex may have, m; nearer geometry falls back to ray casting.
@@ -103,7 +106,7 @@ pub fn visibility(
     let bands: Vec<usize> = (y0..y1).step_by(BAND_ROWS).collect();
     let row = (x1 - x0) * samples;
     let mut hits = vec![None; (y1 - y0) * row];
-    let chunks: Vec<(usize, Vec<Option<(f64, u32)>>)> = bands
+    let chunks: Vec<Band> = bands
         .par_iter()
         .map(|&by| {
             let by1 = (by + BAND_ROWS).min(y1);

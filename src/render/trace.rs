@@ -152,7 +152,7 @@ impl SampleRng {
     pub fn new(seed: u64, pixel: u64, sample: u64) -> Self {
         Self {
             state: mix64(
-                mix64(seed ^ 0x5eed_0f_u64.rotate_left(40))
+                mix64(seed ^ 0x005e_ed0f_u64.rotate_left(40))
                     ^ mix64(pixel.wrapping_add(1))
                     ^ sample.wrapping_mul(0x9e37_79b9_7f4a_7c15),
             ),

@@ -124,7 +124,7 @@ fn in_cone(axis: &Vector3<f64>, radius: f64, rng: &mut SampleRng) -> Vector3<f64
     let cos = 1.0 - rng.uniform() * (1.0 - cos_max);
     let sin = (1.0 - cos * cos).max(0.0).sqrt();
     let phi = std::f64::consts::TAU * rng.uniform();
-    let (u, w) = super::perpendicular_pair(&axis);
+    let (u, w) = super::perpendicular_pair(axis);
     cos * axis + sin * (phi.cos() * u + phi.sin() * w)
 }
 
