@@ -90,7 +90,7 @@ fn a_frame_pair_becomes_four_registered_streams() {
 
 /// Regression snapshot of the four streams of the synthetic pair (vistir's own frozen output,
 /// `golden/regression/pipeline/`): bit-exact. Refresh on purpose with `UPDATE_GOLDEN=1` and
-/// review the images. Golden fusions of rendered frames join these once rendering exists.
+/// review the images. The rendered frames' goldens are in the next test.
 #[test]
 fn synthetic_pair_matches_its_golden_streams() {
     let (vis, tir, reg) = synthetic_pair();
@@ -125,5 +125,81 @@ fn synthetic_pair_matches_its_golden_streams() {
             "{name}: {differing} pixels differ from {}",
             path.display()
         );
+    }
+}
+
+/// The rendered golden frames of `15m-range` (`golden/regression/render/`, made by
+/// `tests/render_scenario.rs`) through the whole image stage: their four streams are frozen in
+/// `golden/regression/pipeline/15m-range_<frame>_<stream>.png`, bit-exact. The inputs are the
+/// golden PNGs themselves, so this checks the image stage alone, whatever the renderer does.
+#[test]
+fn rendered_golden_frames_fuse_to_their_golden_streams() {
+    let s = Scenario::builtin("15m-range").unwrap();
+    let reg = Registration {
+        vis_width: 1024,
+        vis_height: 1024,
+        vis_from_tir: s.cameras.vis_from_tir_homography(),
+    };
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("golden/regression");
+    let update = std::env::var("UPDATE_GOLDEN").is_ok_and(|v| v == "1");
+    for frame in ["sunlit", "eclipse"] {
+        let read = |band: &str| {
+            vistir::io::image::read_gray_u8(
+                &root.join(format!("render/15m-range_{frame}_{band}.png")),
+            )
+            .unwrap()
+        };
+        let out = preprocess_pair(
+            &read("vis"),
+            &read("tir"),
+            &reg,
+            &PreprocessParams::default(),
+        )
+        .unwrap();
+        for (name, img) in [
+            ("vis", &out.vis),
+            ("tir", &out.tir),
+            ("tsifsd", &out.tsifsd),
+            ("adf", &out.adf),
+        ] {
+            let path = root.join(format!("pipeline/15m-range_{frame}_{name}.png"));
+            if update {
+                vistir::io::image::write_png_u8(&path, img).unwrap();
+                continue;
+            }
+            let golden = vistir::io::image::read_gray_u8(&path).unwrap_or_else(|e| {
+                panic!("{e} (make it with UPDATE_GOLDEN=1 cargo test --test pipeline)")
+            });
+            let differing = golden
+                .data()
+                .iter()
+                .zip(img.data())
+                .filter(|(a, b)| a != b)
+                .count();
+            let covered = img.data().iter().filter(|&&v| v > 0).count();
+            println!("{frame} {name}: {covered} non-zero px, {differing} differ from the golden");
+            assert_eq!(
+                differing,
+                0,
+                "{frame} {name}: {differing} pixels differ from {}",
+                path.display()
+            );
+        }
+        // In eclipse the fused streams carry the target that VIS alone has lost.
+        if frame == "eclipse" {
+            let lit = |img: &vistir::imgproc::image::GrayU8| {
+                img.data().iter().filter(|&&v| v > 12).count()
+            };
+            println!(
+                "eclipse: pixels above 12 DN: VIS {}, TSIFSD {}, ADF {}",
+                lit(&out.vis),
+                lit(&out.tsifsd),
+                lit(&out.adf)
+            );
+            assert!(
+                lit(&out.tsifsd) > 20 * lit(&out.vis).max(1)
+                    && lit(&out.adf) > 20 * lit(&out.vis).max(1)
+            );
+        }
     }
 }
