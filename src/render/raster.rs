@@ -13,7 +13,7 @@
 use nalgebra::Vector3;
 use rayon::prelude::*;
 
-use super::trace::Scene;
+use super::trace::{PixelSampler, Sampling, Scene};
 use crate::camera::Intrinsics;
 
 /// One band's rows of hits, with its first row.
@@ -41,18 +41,18 @@ impl Visibility {
 }
 
 /// Rasterises `scene` seen from a camera at `eye` with rotation `rot` (target from camera)
-/// and intrinsics `k`, for the sample positions `pos(x, y, s) -> (u, v)` of each pixel of the
-/// rows `y0..y1` and columns `x0..x1`. Returns `None` when some triangle reaches behind the
-/// camera.
+/// and intrinsics `k`, for the jittered sample positions of `sampling` (the same ones
+/// [`super::trace`] shades) of each pixel of the rows `y0..y1` and columns `x0..x1`. Returns
+/// `None` when some triangle reaches behind the camera.
 pub fn visibility(
     scene: &Scene,
     k: &Intrinsics,
     eye: &Vector3<f64>,
     rot: &nalgebra::Matrix3<f64>,
     rect: (usize, usize, usize, usize),
-    samples: usize,
-    pos: &(dyn Fn(usize, usize, usize) -> (f64, f64) + Sync),
+    sampling: &Sampling,
 ) -> Option<Visibility> {
+    let samples = sampling.samples_per_pixel.max(1) as usize;
     let mesh = &scene.target.mesh;
     let (x0, y0, x1, y1) = rect;
     // Vertices in camera coordinates.
@@ -113,10 +113,13 @@ pub fn visibility(
             let mut local = vec![None::<(f64, u32)>; (by1 - by) * (x1 - x0) * samples];
             // Sample positions of the band, once.
             let mut spos = vec![(0.0, 0.0); local.len()];
+            let mut sampler = PixelSampler::new(sampling, k.width as usize);
             for y in by..by1 {
                 for x in x0..x1 {
+                    sampler.pixel(x, y);
                     for s in 0..samples {
-                        spos[((y - by) * (x1 - x0) + (x - x0)) * samples + s] = pos(x, y, s);
+                        let (_, u, v) = sampler.sample(s as u32);
+                        spos[((y - by) * (x1 - x0) + (x - x0)) * samples + s] = (u, v);
                     }
                 }
             }

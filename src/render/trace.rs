@@ -249,28 +249,50 @@ fn jitter(s: u32, n: u32, rng: &mut SampleRng, rooks: &[u32]) -> (f64, f64) {
     }
 }
 
-/// The random stream of sample `s` of pixel `(x, y)` after its jitter, and the jittered pixel
-/// position.
-fn sample_start(
-    sampling: &Sampling,
+/// The samples of one pixel at a time: its `n`-rooks permutation (when `n` is not a square) is
+/// drawn once per pixel, then each sample's stream and jittered position follow from it.
+pub(super) struct PixelSampler<'a> {
+    sampling: &'a Sampling,
     width: usize,
-    x: usize,
-    y: usize,
-    s: u32,
-    rooks_buf: &mut [u32],
-) -> (SampleRng, f64, f64) {
-    let n = sampling.samples_per_pixel.max(1);
-    let pixel = (y * width + x) as u64;
-    let square = {
+    n: u32,
+    square: bool,
+    rooks: Vec<u32>,
+    pixel: u64,
+    xy: (usize, usize),
+}
+
+impl<'a> PixelSampler<'a> {
+    /// A sampler for an image `width` pixels wide.
+    pub(super) fn new(sampling: &'a Sampling, width: usize) -> Self {
+        let n = sampling.samples_per_pixel.max(1);
         let m = (n as f64).sqrt().round() as u32;
-        m * m == n
-    };
-    if !square {
-        rooks(sampling.seed, pixel, n, rooks_buf);
+        Self {
+            sampling,
+            width,
+            n,
+            square: m * m == n,
+            rooks: vec![0; n as usize],
+            pixel: 0,
+            xy: (0, 0),
+        }
     }
-    let mut rng = SampleRng::new(sampling.seed, pixel, s as u64);
-    let (du, dv) = jitter(s, n, &mut rng, rooks_buf);
-    (rng, x as f64 + du, y as f64 + dv)
+
+    /// Moves to pixel `(x, y)`.
+    pub(super) fn pixel(&mut self, x: usize, y: usize) {
+        self.pixel = (y * self.width + x) as u64;
+        self.xy = (x, y);
+        if !self.square {
+            rooks(self.sampling.seed, self.pixel, self.n, &mut self.rooks);
+        }
+    }
+
+    /// The random stream of sample `s` of the current pixel after its jitter, and the jittered
+    /// pixel position.
+    pub(super) fn sample(&self, s: u32) -> (SampleRng, f64, f64) {
+        let mut rng = SampleRng::new(self.sampling.seed, self.pixel, s as u64);
+        let (du, dv) = jitter(s, self.n, &mut rng, &self.rooks);
+        (rng, self.xy.0 as f64 + du, self.xy.1 as f64 + dv)
+    }
 }
 
 /// Traces `view` with `shade(hit, rng)` giving the radiance a sample carries back. Camera-ray
@@ -315,19 +337,7 @@ where
     let (x0, y0, x1, y1) = rect;
     let raster = match visibility {
         Visibility::Raster if x1 > x0 && y1 > y0 => {
-            let pos = |x: usize, y: usize, s: usize| {
-                let mut buf = [0u32; 64];
-                let mut heap;
-                let rooks_buf: &mut [u32] = if n as usize <= buf.len() {
-                    &mut buf[..n as usize]
-                } else {
-                    heap = vec![0u32; n as usize];
-                    &mut heap
-                };
-                let (_, u, v) = sample_start(sampling, w, x, y, s as u32, rooks_buf);
-                (u, v)
-            };
-            super::raster::visibility(scene, &k, &origin, &rot, rect, n as usize, &pos)
+            super::raster::visibility(scene, &k, &origin, &rot, rect, sampling)
         }
         _ => None,
     };
@@ -341,10 +351,11 @@ where
             let (tw, th) = ((x1 - tx).min(TILE), (y1 - ty).min(TILE));
             let mut rad = vec![0f32; tw * th];
             let mut cov = vec![0f32; tw * th];
-            let mut rooks_buf = vec![0u32; n as usize];
+            let mut sampler = PixelSampler::new(sampling, w);
             for yy in 0..th {
                 for xx in 0..tw {
                     let (x, y) = (tx + xx, ty + yy);
+                    sampler.pixel(x, y);
                     let (mut sum, mut hits) = (0f64, 0u32);
                     for s in 0..n {
                         // A sample the rasteriser saw miss needs nothing more.
@@ -352,7 +363,7 @@ where
                         if seen == Some(None) {
                             continue;
                         }
-                        let (mut rng, u, v) = sample_start(sampling, w, x, y, s, &mut rooks_buf);
+                        let (mut rng, u, v) = sampler.sample(s);
                         let d_cam = Vector3::new((u - k.cx) / k.fx, (v - k.cy) / k.fy, 1.0);
                         let d = (rot * d_cam).normalize();
                         let hit = match seen {
