@@ -10,7 +10,7 @@
 use criterion::{Criterion, criterion_group, criterion_main};
 use vistir::render::cloudsat;
 use vistir::render::cycles::{CyclesJob, cycles_job};
-use vistir::render::frame::{camera_views, vis_light};
+use vistir::render::frame::{camera_views, earth_light, vis_light};
 use vistir::render::pipeline::{Bands, ScenarioRenderer};
 use vistir::render::trace::{Sampling, Scene};
 use vistir::render::vis::render_vis;
@@ -23,7 +23,7 @@ fn render(c: &mut Criterion) {
     let frame = &truth.frames[0];
     let (vis_view, _) = camera_views(&s, frame);
     let earth = vistir::render::earth::EarthParams::default();
-    let light = vis_light(&s, frame, &s.render, &earth);
+    let light = vis_light(&s, frame, &earth, earth_light(&s, frame, &earth).as_ref());
     write_cycles_jobs(&scene, &vis_view, frame.sun_target.raw().normalize());
     let mut group = c.benchmark_group("render");
     group.sample_size(10);

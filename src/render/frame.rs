@@ -2,9 +2,13 @@
 
 use nalgebra::{Isometry3, Matrix3, UnitQuaternion};
 
-use super::earth::EarthParams;
+use std::sync::Arc;
+
+use nalgebra::Vector3;
+
+use super::earth::{DEFAULT_RINGS, EarthIrradianceMap, EarthLight, EarthParams};
 use super::trace::View;
-use super::vis::VisLight;
+use super::vis::{EarthAlbedo, SUN_ANGULAR_RADIUS_RAD, VisLight};
 use crate::frames::Pose;
 use crate::scenario::{Scenario, Truth, VisLighting};
 
@@ -48,33 +52,60 @@ pub fn camera_views(scenario: &Scenario, truth: &Truth) -> (View, View) {
     (vis, tir)
 }
 
-/// The VIS light of one frame under the scenario's lighting mode.
+/// Normal grid of the Earth-light map: 48 × 96 cells (3.75°), within 3e-4 of the direct
+/// quadrature (`earth::tests`).
+pub const EARTH_MAP_CELLS: (usize, usize) = (48, 96);
+
+/// The Earth's light over all normals at one truth frame (albedo and infrared together, for
+/// both bands), with the albedo-weighted direction of the sunlit Earth; `None` when the
+/// scenario's `render.earth_light` is off.
+pub fn earth_light(
+    scenario: &Scenario,
+    truth: &Truth,
+    earth: &EarthParams,
+) -> Option<(Arc<EarthIrradianceMap>, Option<Vector3<f64>>)> {
+    if !scenario.render.earth_light {
+        return None;
+    }
+    let light = EarthLight::new(
+        &truth.earth_target.raw().normalize(),
+        &truth.sun_target.raw().normalize(),
+        scenario.semi_major_axis_m(),
+        earth,
+        DEFAULT_RINGS,
+    );
+    let map = EarthIrradianceMap::new(&light, EARTH_MAP_CELLS.0, EARTH_MAP_CELLS.1);
+    Some((Arc::new(map), light.albedo_direction()))
+}
+
+/// The VIS light of one frame under the scenario's lighting mode, with the frame's
+/// [`earth_light`].
 pub fn vis_light(
     scenario: &Scenario,
     truth: &Truth,
-    settings: &RenderSettings,
     earth: &EarthParams,
+    earth_light: Option<&(Arc<EarthIrradianceMap>, Option<Vector3<f64>>)>,
 ) -> VisLight {
     match scenario.lighting.vis {
         VisLighting::FullyLit => VisLight::FullyLit {
             irradiance_w_m2: earth.solar_constant_w_m2,
         },
-        VisLighting::Natural => {
-            let mut light = VisLight::natural(truth, scenario.semi_major_axis_m(), earth);
-            if let VisLight::Natural {
-                sun_angular_radius_rad,
-                earth: albedo,
-                ..
-            } = &mut light
-            {
-                if !settings.soft_shadows {
-                    *sun_angular_radius_rad = 0.0;
-                }
-                if !settings.earth_light {
-                    *albedo = None;
-                }
-            }
-            light
-        }
+        VisLighting::Natural => VisLight::Natural {
+            sun_dir: truth.sun_target.raw().normalize(),
+            sun_irradiance_w_m2: earth.solar_constant_w_m2 * truth.lit_fraction,
+            sun_angular_radius_rad: if scenario.render.soft_shadows {
+                SUN_ANGULAR_RADIUS_RAD
+            } else {
+                0.0
+            },
+            earth: earth_light
+                .filter(|_| earth.albedo > 0.0)
+                .and_then(|(map, dir)| {
+                    dir.map(|direction| EarthAlbedo {
+                        map: Arc::clone(map),
+                        direction,
+                    })
+                }),
+        },
     }
 }

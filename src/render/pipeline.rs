@@ -5,8 +5,8 @@
 //! the emission texture; `seeds.sensor` the two detectors (VIS and TIR get distinct streams,
 //! and the TIR fixed pattern is drawn once per camera).
 
-use super::earth::{EarthIrradianceMap, EarthLight, EarthParams};
-use super::frame::{RenderSettings, camera_views, vis_light};
+use super::earth::EarthParams;
+use super::frame::{RenderSettings, camera_views, earth_light, vis_light};
 use super::mesh::TargetModel;
 use super::planck::{BandTable, band_fraction};
 use super::tir::{TirLight, render_tir};
@@ -186,8 +186,10 @@ impl<'a> ScenarioRenderer<'a> {
         })?;
         let (vis_view, tir_view) = camera_views(self.scenario, truth);
         let sampling = self.sampling(frame);
+        // One Earth-light map per frame serves both bands.
+        let earth = earth_light(self.scenario, truth, &self.earth);
         let vis = if bands.vis() {
-            let light = vis_light(self.scenario, truth, self.settings(), &self.earth);
+            let light = vis_light(self.scenario, truth, &self.earth, earth.as_ref());
             let traced = render_vis(&self.scene, &vis_view, &light, &sampling);
             let sensor = self.vis_sensor.expose(&traced.radiance, frame as u64)?;
             Some(BandFrame { traced, sensor })
@@ -196,16 +198,10 @@ impl<'a> ScenarioRenderer<'a> {
         };
         let tir = if bands.tir() {
             let sun_dir = truth.sun_target.raw().normalize();
-            let earth_map = (self.earth.olr_w_m2 > 0.0).then(|| {
-                let light = EarthLight::new(
-                    &truth.earth_target.raw().normalize(),
-                    &sun_dir,
-                    self.scenario.semi_major_axis_m(),
-                    &self.earth,
-                    super::earth::DEFAULT_RINGS,
-                );
-                EarthIrradianceMap::new(&light, 24, 48)
-            });
+            let earth_map = earth
+                .as_ref()
+                .filter(|_| self.earth.olr_w_m2 > 0.0)
+                .map(|(m, _)| &**m);
             let table: &BandTable = self.tir_sensor.band_table();
             let band = |t: f64| table.radiance(t);
             let texture = |p: &nalgebra::Vector3<f64>| self.emission.offset_k(p);
@@ -213,7 +209,7 @@ impl<'a> ScenarioRenderer<'a> {
                 part_temperature_k: self.thermal.temperatures(frame),
                 texture: &texture,
                 band_radiance: &band,
-                earth: earth_map.as_ref(),
+                earth: earth_map,
                 earth_band_fraction: self.earth_band_fraction,
                 sun_dir,
                 sun_band_irradiance_w_m2: self.earth.solar_constant_w_m2

@@ -19,11 +19,12 @@
 
 use nalgebra::Vector3;
 
-use super::earth::{EarthIrradianceMap, EarthLight, EarthParams};
+use std::sync::Arc;
+
+use super::earth::EarthIrradianceMap;
 use super::mesh::VisOptics;
 use super::shadow::ShadowGrid;
 use super::trace::{SampleRng, Sampling, Scene, SurfaceHit, Traced, View, trace};
-use crate::scenario::Truth;
 
 /// The Sun's angular radius seen from 1 au, rad (0.2666°).
 pub const SUN_ANGULAR_RADIUS_RAD: f64 = 4.653e-3;
@@ -31,7 +32,8 @@ pub const SUN_ANGULAR_RADIUS_RAD: f64 = 4.653e-3;
 /// The Earth's reflected light, ready for per-pixel lookups.
 #[derive(Clone, Debug)]
 pub struct EarthAlbedo {
-    pub map: EarthIrradianceMap,
+    /// The frame's Earth light by normal (shared with the TIR band, which reads its infrared).
+    pub map: Arc<EarthIrradianceMap>,
     /// Where the shadow ray for it points (unit, target frame).
     pub direction: Vector3<f64>,
 }
@@ -50,40 +52,6 @@ pub enum VisLight {
     },
     /// The Sun's irradiance arriving from the camera, no shadows, no eclipse.
     FullyLit { irradiance_w_m2: f64 },
-}
-
-/// Normal grid of the albedo map: 48 × 96 cells (3.75°), within 3e-4 of the direct quadrature
-/// (`earth::tests`).
-const ALBEDO_MAP_CELLS: (usize, usize) = (48, 96);
-
-impl VisLight {
-    /// The natural light of one truth frame, for a target at `distance_m` from the Earth's
-    /// centre.
-    pub fn natural(truth: &Truth, distance_m: f64, earth: &EarthParams) -> Self {
-        let sun_dir = truth.sun_target.raw().normalize();
-        let earth_dir = truth.earth_target.raw().normalize();
-        let light = EarthLight::new(
-            &earth_dir,
-            &sun_dir,
-            distance_m,
-            earth,
-            super::earth::DEFAULT_RINGS,
-        );
-        let albedo = light.albedo_direction().map(|direction| EarthAlbedo {
-            map: super::earth::EarthIrradianceMap::new(
-                &light,
-                ALBEDO_MAP_CELLS.0,
-                ALBEDO_MAP_CELLS.1,
-            ),
-            direction,
-        });
-        Self::Natural {
-            sun_dir,
-            sun_irradiance_w_m2: earth.solar_constant_w_m2 * truth.lit_fraction,
-            sun_angular_radius_rad: SUN_ANGULAR_RADIUS_RAD,
-            earth: (earth.albedo > 0.0).then_some(albedo).flatten(),
-        }
-    }
 }
 
 /// Schlick's Fresnel reflectance.
