@@ -1,34 +1,9 @@
 //! The command line as a user meets it: listing, showing, writing truth, and failing clearly on
 //! bad input (one message naming the file and field, exit code 2, no output folder left behind).
 
-use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+mod common;
 
-fn vistir(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_vistir"))
-        .args(args)
-        .output()
-        .expect("run vistir")
-}
-
-fn stderr(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stderr).into_owned()
-}
-
-/// A short, valid scenario (10 minutes) to keep the CLI tests quick.
-fn short_scenario() -> String {
-    let base = std::fs::read_to_string(
-        Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios/15m-range.toml"),
-    )
-    .unwrap();
-    base.replace("duration_s = 16600.0", "duration_s = 600.0")
-}
-
-fn write(dir: &Path, name: &str, text: &str) -> PathBuf {
-    let p = dir.join(name);
-    std::fs::write(&p, text).unwrap();
-    p
-}
+use common::{short_scenario, stderr, vistir, write};
 
 /// Runs `truth` on `scenario_text` and checks the failure contract.
 fn assert_bad_input(scenario_text: &str, must_mention: &[&str]) {

@@ -1,20 +1,17 @@
 //! `vistir image …` and `vistir fuse …` on files: outputs equal the library's, bad inputs give
 //! one clear message, exit code 2 and no output file.
 
+mod common;
+
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::Output;
+
+use common::vistir;
 
 use vistir::fusion::tsifsd::{TsifsdParams, tsifsd};
 use vistir::imgproc::clahe::{ClaheParams, clahe_u8};
 use vistir::imgproc::{Gray, GrayU8};
 use vistir::io::image::{read_gray_u8, read_gray_u16, write_png_u8, write_png_u16};
-
-fn vistir(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_vistir"))
-        .args(args)
-        .output()
-        .expect("run vistir")
-}
 
 fn s(p: &Path) -> &str {
     p.to_str().unwrap()

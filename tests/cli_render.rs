@@ -1,32 +1,12 @@
 //! `vistir render` as a user meets it: the files it writes, and clear failures on bad input
 //! (exit code 2, a message naming the file or field, no output folder left behind).
 
-use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+mod common;
 
-fn vistir(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_vistir"))
-        .args(args)
-        .output()
-        .expect("run vistir")
-}
+use std::path::Path;
+use std::process::Output;
 
-fn stderr(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stderr).into_owned()
-}
-
-/// 15m-range cut to 10 minutes (61 frames); the thermal model spins up over a whole orbit anyway.
-fn short_scenario() -> String {
-    std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios/15m-range.toml"))
-        .unwrap()
-        .replace("duration_s = 16600.0", "duration_s = 600.0")
-}
-
-fn write(dir: &Path, name: &str, text: &str) -> PathBuf {
-    let p = dir.join(name);
-    std::fs::write(&p, text).unwrap();
-    p
-}
+use common::{short_scenario, stderr, vistir, write};
 
 fn assert_refused(o: &Output, out: &Path, must_mention: &[&str]) {
     let err = stderr(o);

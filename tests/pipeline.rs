@@ -1,6 +1,8 @@
 //! One synthetic VIS/TIR frame pair through the whole preprocessing: mask, CLAHE, TIR upscale
 //! and registration, TSIFSD and ADF.
 
+mod common;
+
 use nalgebra::{Matrix3, Vector3};
 use vistir::camera::Intrinsics;
 use vistir::fusion::pipeline::{PreprocessParams, Registration, preprocess_pair};
@@ -95,8 +97,7 @@ fn a_frame_pair_becomes_four_registered_streams() {
 fn synthetic_pair_matches_its_golden_streams() {
     let (vis, tir, reg) = synthetic_pair();
     let out = preprocess_pair(&vis, &tir, &reg, &PreprocessParams::default()).unwrap();
-    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("golden/regression/pipeline");
-    let update = std::env::var("UPDATE_GOLDEN").is_ok_and(|v| v == "1");
+    let dir = common::repo_root().join("golden/regression/pipeline");
     for (name, img) in [
         ("vis", &out.vis),
         ("tir", &out.tir),
@@ -104,21 +105,10 @@ fn synthetic_pair_matches_its_golden_streams() {
         ("adf", &out.adf),
     ] {
         let path = dir.join(format!("synthetic_15m-range_{name}.png"));
-        if update {
-            std::fs::create_dir_all(&dir).unwrap();
-            vistir::io::image::write_png_u8(&path, img).unwrap();
+        let Some(golden) = common::golden_u8(&path, img, "pipeline") else {
             continue;
-        }
-        let golden = vistir::io::image::read_gray_u8(&path).unwrap_or_else(|e| {
-            panic!("{e} (make it with UPDATE_GOLDEN=1 cargo test --test pipeline)")
-        });
-        let differing = golden
-            .data()
-            .iter()
-            .zip(img.data())
-            .filter(|(a, b)| a != b)
-            .count();
-        assert_eq!(golden.size(), img.size(), "{name}");
+        };
+        let differing = common::differing_px(&golden, img);
         assert_eq!(
             differing,
             0,
@@ -140,8 +130,7 @@ fn rendered_golden_frames_fuse_to_their_golden_streams() {
         vis_height: 1024,
         vis_from_tir: s.cameras.vis_from_tir_homography(),
     };
-    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("golden/regression");
-    let update = std::env::var("UPDATE_GOLDEN").is_ok_and(|v| v == "1");
+    let root = common::repo_root().join("golden/regression");
     for frame in ["sunlit", "eclipse"] {
         let read = |band: &str| {
             vistir::io::image::read_gray_u8(
@@ -163,19 +152,10 @@ fn rendered_golden_frames_fuse_to_their_golden_streams() {
             ("adf", &out.adf),
         ] {
             let path = root.join(format!("pipeline/15m-range_{frame}_{name}.png"));
-            if update {
-                vistir::io::image::write_png_u8(&path, img).unwrap();
+            let Some(golden) = common::golden_u8(&path, img, "pipeline") else {
                 continue;
-            }
-            let golden = vistir::io::image::read_gray_u8(&path).unwrap_or_else(|e| {
-                panic!("{e} (make it with UPDATE_GOLDEN=1 cargo test --test pipeline)")
-            });
-            let differing = golden
-                .data()
-                .iter()
-                .zip(img.data())
-                .filter(|(a, b)| a != b)
-                .count();
+            };
+            let differing = common::differing_px(&golden, img);
             let covered = img.data().iter().filter(|&&v| v > 0).count();
             println!("{frame} {name}: {covered} non-zero px, {differing} differ from the golden");
             assert_eq!(

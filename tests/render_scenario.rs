@@ -2,6 +2,8 @@
 //! (sunlit, terminator, eclipse) in both bands, per-frame statistics as insta snapshots, eclipse
 //! behaviour, and VIS/TIR silhouette agreement through the calibrated cameras.
 
+mod common;
+
 use std::sync::OnceLock;
 
 use vistir::imgproc::image::GrayU8;
@@ -99,7 +101,6 @@ fn golden_frames_statistics_and_eclipse() {
     let chosen = golden_frames(&f.truth);
     let frames = render(&chosen.map(|(_, k)| k));
     let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("golden/regression/render");
-    let update = std::env::var("UPDATE_GOLDEN").is_ok_and(|v| v == "1");
     let mut snapshot = serde_json::Map::new();
     for ((name, k), out) in chosen.iter().zip(&frames) {
         let t = &f.truth.frames[*k];
@@ -115,22 +116,11 @@ fn golden_frames_statistics_and_eclipse() {
         );
         for (band, img) in [("vis", &vis.sensor.image), ("tir", &tir.sensor.image)] {
             let path = dir.join(format!("15m-range_{name}_{band}.png"));
-            if update {
-                std::fs::create_dir_all(&dir).unwrap();
-                vistir::io::image::write_png_u8(&path, img).unwrap();
+            let Some(golden) = common::golden_u8(&path, img, "render_scenario") else {
                 continue;
-            }
-            let golden = vistir::io::image::read_gray_u8(&path).unwrap_or_else(|e| {
-                panic!("{e} (make it with UPDATE_GOLDEN=1 cargo test --test render_scenario)")
-            });
-            assert_eq!(golden.size(), img.size(), "{name} {band}");
+            };
             let p = psnr(&golden, img);
-            let differing = golden
-                .data()
-                .iter()
-                .zip(img.data())
-                .filter(|(a, b)| a != b)
-                .count();
+            let differing = common::differing_px(&golden, img);
             println!(
                 "{name} {band} (frame {k}): PSNR {p:.1} dB against the golden, {differing} px differ"
             );

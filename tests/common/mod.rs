@@ -268,3 +268,66 @@ pub fn opencv_oracle_missing(what: &str) {
     }
     eprintln!("SKIP {what}: built without --features oracle-opencv");
 }
+
+/// Runs the `vistir` binary of this package with `args`.
+pub fn vistir(args: &[&str]) -> std::process::Output {
+    std::process::Command::new(env!("CARGO_BIN_EXE_vistir"))
+        .args(args)
+        .output()
+        .expect("run vistir")
+}
+
+/// A command's standard error as text.
+pub fn stderr(o: &std::process::Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+/// Writes `text` to `dir/name`, returning the path.
+pub fn write(dir: &std::path::Path, name: &str, text: &str) -> PathBuf {
+    let p = dir.join(name);
+    std::fs::write(&p, text).unwrap();
+    p
+}
+
+/// `15m-range` cut to 10 minutes (61 frames), to keep CLI tests quick.
+pub fn short_scenario() -> String {
+    std::fs::read_to_string(repo_root().join("scenarios/15m-range.toml"))
+        .unwrap()
+        .replace("duration_s = 16600.0", "duration_s = 600.0")
+}
+
+/// The golden image at `path` to compare `img` with; or, with `UPDATE_GOLDEN=1` (regenerating
+/// on purpose), `img` is written there and `None` comes back. `test` names the test target in
+/// the hint given when the golden is missing.
+pub fn golden_u8(
+    path: &std::path::Path,
+    img: &vistir::imgproc::image::GrayU8,
+    test: &str,
+) -> Option<vistir::imgproc::image::GrayU8> {
+    if std::env::var("UPDATE_GOLDEN").is_ok_and(|v| v == "1") {
+        std::fs::create_dir_all(path.parent().unwrap()).unwrap();
+        vistir::io::image::write_png_u8(path, img).unwrap();
+        return None;
+    }
+    let golden = vistir::io::image::read_gray_u8(path)
+        .unwrap_or_else(|e| panic!("{e} (make it with UPDATE_GOLDEN=1 cargo test --test {test})"));
+    assert_eq!(
+        golden.size(),
+        img.size(),
+        "{} has another size",
+        path.display()
+    );
+    Some(golden)
+}
+
+/// Pixels where two images of the same size differ.
+pub fn differing_px(
+    a: &vistir::imgproc::image::GrayU8,
+    b: &vistir::imgproc::image::GrayU8,
+) -> usize {
+    a.data()
+        .iter()
+        .zip(b.data())
+        .filter(|(x, y)| x != y)
+        .count()
+}
