@@ -1043,53 +1043,47 @@ mod lanes {
     #[derive(Clone, Copy)]
     pub(super) struct F64x4(__m256d);
 
+    /// The lane operations that are one intrinsic each (load, store, splat, the binary and the
+    /// fused ones), written once for every `Lanes` impl.
+    macro_rules! one_intrinsic_ops {
+        (load $load:ident, store $store:ident, splat $splat:ident,
+         binary { $($bin:ident => $bi:ident),* },
+         fused { $($fu:ident => $fi:ident),* }) => {
+            #[inline(always)]
+            unsafe fn load(p: *const f64) -> Self {
+                unsafe { Self($load(p)) }
+            }
+            #[inline(always)]
+            unsafe fn store(self, p: *mut f64) {
+                unsafe { $store(p, self.0) }
+            }
+            #[inline(always)]
+            fn splat(x: f64) -> Self {
+                unsafe { Self($splat(x)) }
+            }
+            $(
+                #[inline(always)]
+                fn $bin(self, b: Self) -> Self {
+                    unsafe { Self($bi(self.0, b.0)) }
+                }
+            )*
+            $(
+                #[inline(always)]
+                fn $fu(self, b: Self, c: Self) -> Self {
+                    unsafe { Self($fi(self.0, b.0, c.0)) }
+                }
+            )*
+        };
+    }
+
     // SAFETY (all methods): only called from `#[target_feature(enable = "avx512f,fma")]`
     // functions, which the dispatcher enters only when the CPU has those features.
     impl Lanes for F64x8 {
         const N: usize = 8;
-        #[inline(always)]
-        unsafe fn load(p: *const f64) -> Self {
-            Self(_mm512_loadu_pd(p))
-        }
-        #[inline(always)]
-        unsafe fn store(self, p: *mut f64) {
-            _mm512_storeu_pd(p, self.0)
-        }
-        #[inline(always)]
-        fn splat(x: f64) -> Self {
-            unsafe { Self(_mm512_set1_pd(x)) }
-        }
-        #[inline(always)]
-        fn add(self, b: Self) -> Self {
-            unsafe { Self(_mm512_add_pd(self.0, b.0)) }
-        }
-        #[inline(always)]
-        fn sub(self, b: Self) -> Self {
-            unsafe { Self(_mm512_sub_pd(self.0, b.0)) }
-        }
-        #[inline(always)]
-        fn mul(self, b: Self) -> Self {
-            unsafe { Self(_mm512_mul_pd(self.0, b.0)) }
-        }
-        #[inline(always)]
-        fn div(self, b: Self) -> Self {
-            unsafe { Self(_mm512_div_pd(self.0, b.0)) }
-        }
-        #[inline(always)]
-        fn fma(self, b: Self, c: Self) -> Self {
-            unsafe { Self(_mm512_fmadd_pd(self.0, b.0, c.0)) }
-        }
-        #[inline(always)]
-        fn fnma(self, b: Self, c: Self) -> Self {
-            unsafe { Self(_mm512_fnmadd_pd(self.0, b.0, c.0)) }
-        }
-        #[inline(always)]
-        fn fms(self, b: Self, c: Self) -> Self {
-            unsafe { Self(_mm512_fmsub_pd(self.0, b.0, c.0)) }
-        }
-        #[inline(always)]
-        fn min(self, b: Self) -> Self {
-            unsafe { Self(_mm512_min_pd(self.0, b.0)) }
+        one_intrinsic_ops! {
+            load _mm512_loadu_pd, store _mm512_storeu_pd, splat _mm512_set1_pd,
+            binary { add => _mm512_add_pd, sub => _mm512_sub_pd, mul => _mm512_mul_pd, div => _mm512_div_pd, min => _mm512_min_pd },
+            fused { fma => _mm512_fmadd_pd, fnma => _mm512_fnmadd_pd, fms => _mm512_fmsub_pd }
         }
         #[inline(always)]
         fn lookup(self, table: &[f64; 16]) -> Self {
@@ -1129,49 +1123,10 @@ mod lanes {
     // functions, which the dispatcher enters only when the CPU has those features.
     impl Lanes for F64x4 {
         const N: usize = 4;
-        #[inline(always)]
-        unsafe fn load(p: *const f64) -> Self {
-            Self(_mm256_loadu_pd(p))
-        }
-        #[inline(always)]
-        unsafe fn store(self, p: *mut f64) {
-            _mm256_storeu_pd(p, self.0)
-        }
-        #[inline(always)]
-        fn splat(x: f64) -> Self {
-            unsafe { Self(_mm256_set1_pd(x)) }
-        }
-        #[inline(always)]
-        fn add(self, b: Self) -> Self {
-            unsafe { Self(_mm256_add_pd(self.0, b.0)) }
-        }
-        #[inline(always)]
-        fn sub(self, b: Self) -> Self {
-            unsafe { Self(_mm256_sub_pd(self.0, b.0)) }
-        }
-        #[inline(always)]
-        fn mul(self, b: Self) -> Self {
-            unsafe { Self(_mm256_mul_pd(self.0, b.0)) }
-        }
-        #[inline(always)]
-        fn div(self, b: Self) -> Self {
-            unsafe { Self(_mm256_div_pd(self.0, b.0)) }
-        }
-        #[inline(always)]
-        fn fma(self, b: Self, c: Self) -> Self {
-            unsafe { Self(_mm256_fmadd_pd(self.0, b.0, c.0)) }
-        }
-        #[inline(always)]
-        fn fnma(self, b: Self, c: Self) -> Self {
-            unsafe { Self(_mm256_fnmadd_pd(self.0, b.0, c.0)) }
-        }
-        #[inline(always)]
-        fn fms(self, b: Self, c: Self) -> Self {
-            unsafe { Self(_mm256_fmsub_pd(self.0, b.0, c.0)) }
-        }
-        #[inline(always)]
-        fn min(self, b: Self) -> Self {
-            unsafe { Self(_mm256_min_pd(self.0, b.0)) }
+        one_intrinsic_ops! {
+            load _mm256_loadu_pd, store _mm256_storeu_pd, splat _mm256_set1_pd,
+            binary { add => _mm256_add_pd, sub => _mm256_sub_pd, mul => _mm256_mul_pd, div => _mm256_div_pd, min => _mm256_min_pd },
+            fused { fma => _mm256_fmadd_pd, fnma => _mm256_fnmadd_pd, fms => _mm256_fmsub_pd }
         }
         #[inline(always)]
         fn lookup(self, table: &[f64; 16]) -> Self {
