@@ -144,47 +144,37 @@ fn bad_frames_and_cameras_are_refused() {
         &out,
         &["--spp"],
     );
-    // A camera with zero size, and one with a field of view of 180°.
-    let zero = write(
-        dir.path(),
-        "zero.toml",
-        &good.replacen("width_px = 1024", "width_px = 0", 1),
-    );
-    assert_refused(
-        &vistir(&["render", "-s", zero.to_str().unwrap(), "-o", o]),
-        &out,
-        &["zero.toml", "cameras.vis.width_px"],
-    );
-    let wide = write(
-        dir.path(),
-        "wide.toml",
-        &good.replacen("hfov_deg = 25.0", "hfov_deg = 180.0", 1),
-    );
-    assert_refused(
-        &vistir(&["render", "-s", wide.to_str().unwrap(), "-o", o]),
-        &out,
-        &["wide.toml", "cameras.vis.hfov_deg"],
-    );
-    let spp = write(
-        dir.path(),
-        "spp.toml",
-        &format!("{good}\n[render]\nsamples_per_pixel = 0\n"),
-    );
-    assert_refused(
-        &vistir(&["render", "-s", spp.to_str().unwrap(), "-o", o]),
-        &out,
-        &["spp.toml", "render.samples_per_pixel"],
-    );
-    let vis = write(
-        dir.path(),
-        "vis.toml",
-        &format!("{good}\n[sensors.vis]\nfull_scale_radiance_w_m2_sr = -1.0\n"),
-    );
-    assert_refused(
-        &vistir(&["render", "-s", vis.to_str().unwrap(), "-o", o]),
-        &out,
-        &["vis.toml", "sensors.vis"],
-    );
+    // Bad scenario files: a camera with zero size, one with a field of view of 180°, no samples
+    // per pixel, a negative exposure. Each message names the file and the field.
+    for (name, text, field) in [
+        (
+            "zero.toml",
+            good.replacen("width_px = 1024", "width_px = 0", 1),
+            "cameras.vis.width_px",
+        ),
+        (
+            "wide.toml",
+            good.replacen("hfov_deg = 25.0", "hfov_deg = 180.0", 1),
+            "cameras.vis.hfov_deg",
+        ),
+        (
+            "spp.toml",
+            format!("{good}\n[render]\nsamples_per_pixel = 0\n"),
+            "render.samples_per_pixel",
+        ),
+        (
+            "vis.toml",
+            format!("{good}\n[sensors.vis]\nfull_scale_radiance_w_m2_sr = -1.0\n"),
+            "sensors.vis",
+        ),
+    ] {
+        let file = write(dir.path(), name, &text);
+        assert_refused(
+            &vistir(&["render", "-s", file.to_str().unwrap(), "-o", o]),
+            &out,
+            &[name, field],
+        );
+    }
 }
 
 #[test]
@@ -198,21 +188,30 @@ fn bad_target_files_are_refused() {
     let data = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/targets");
     let obj = std::fs::read_to_string(data.join("two_boxes.obj")).unwrap();
     let side = std::fs::read_to_string(data.join("two_boxes.toml")).unwrap();
+    // Frame 0 of VIS with the target `obj`.
+    let render = |obj: &Path| {
+        vistir(&[
+            "render",
+            "-s",
+            &s,
+            "--frames",
+            "0",
+            "--band",
+            "vis",
+            "--target",
+            obj.to_str().unwrap(),
+            "-o",
+            out.to_str().unwrap(),
+        ])
+    };
     // An OBJ that does not parse.
     write(dir.path(), "broken.obj", &format!("{obj}\nf 1 2 99999\n"));
     write(dir.path(), "broken.toml", &side);
-    let o = vistir(&[
-        "render",
-        "-s",
-        &s,
-        "--frames",
-        "0",
-        "--target",
-        dir.path().join("broken.obj").to_str().unwrap(),
-        "-o",
-        out.to_str().unwrap(),
-    ]);
-    assert_refused(&o, &out, &["broken.obj"]);
+    assert_refused(
+        &render(&dir.path().join("broken.obj")),
+        &out,
+        &["broken.obj"],
+    );
     // A material the OBJ uses that the sidecar does not describe.
     let first_mtl = obj
         .lines()
@@ -226,31 +225,12 @@ fn bad_target_files_are_refused() {
         "nomat.toml",
         &side.replace(&format!("name = \"{first_mtl}\""), "name = \"renamed\""),
     );
-    let o = vistir(&[
-        "render",
-        "-s",
-        &s,
-        "--frames",
-        "0",
-        "--target",
-        dir.path().join("nomat.obj").to_str().unwrap(),
-        "-o",
-        out.to_str().unwrap(),
-    ]);
-    assert_refused(&o, &out, &["nomat", &first_mtl]);
+    assert_refused(
+        &render(&dir.path().join("nomat.obj")),
+        &out,
+        &["nomat", &first_mtl],
+    );
     // A user's model that does load renders.
-    let o = vistir(&[
-        "render",
-        "-s",
-        &s,
-        "--frames",
-        "0",
-        "--band",
-        "vis",
-        "--target",
-        data.join("two_boxes.obj").to_str().unwrap(),
-        "-o",
-        out.to_str().unwrap(),
-    ]);
+    let o = render(&data.join("two_boxes.obj"));
     assert!(o.status.success(), "{}", stderr(&o));
 }
