@@ -4,17 +4,24 @@
 
 use vistir::scenario::Scenario;
 
-#[test]
-fn seed_corpus_behaves() {
-    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("fuzz/corpus/scenario_parse");
+/// The seed files of fuzz target `target`, by name, in name order.
+fn seeds(target: &str) -> Vec<(String, std::path::PathBuf)> {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("fuzz/corpus")
+        .join(target);
     let mut entries: Vec<_> = std::fs::read_dir(&dir)
         .unwrap()
         .map(|e| e.unwrap().path())
+        .map(|p| (p.file_name().unwrap().to_string_lossy().into_owned(), p))
         .collect();
     entries.sort();
+    entries
+}
+
+#[test]
+fn seed_corpus_behaves() {
     let (mut ok, mut bad) = (0, 0);
-    for path in entries {
-        let name = path.file_name().unwrap().to_string_lossy().into_owned();
+    for (name, path) in seeds("scenario_parse") {
         let bytes = std::fs::read(&path).unwrap();
         let text = String::from_utf8_lossy(&bytes);
         let result = std::panic::catch_unwind(|| Scenario::from_toml_str(&text, &name));
@@ -43,15 +50,8 @@ fn seed_corpus_behaves() {
 fn obj_seed_corpus_behaves() {
     use std::path::Path;
     use vistir::render::obj::{canonicalize, obj_files, parse_obj};
-    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("fuzz/corpus/obj_parse");
-    let mut entries: Vec<_> = std::fs::read_dir(&dir)
-        .unwrap()
-        .map(|e| e.unwrap().path())
-        .collect();
-    entries.sort();
     let (mut ok, mut bad) = (0, 0);
-    for path in entries {
-        let name = path.file_name().unwrap().to_string_lossy().into_owned();
+    for (name, path) in seeds("obj_parse") {
         let text = std::fs::read_to_string(&path).unwrap();
         let (obj, side) = text
             .split_once("\n%%SIDECAR%%\n")
