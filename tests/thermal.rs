@@ -395,6 +395,72 @@ fn scenario_truth() -> &'static (Scenario, TruthSeries) {
     })
 }
 
+/// The last fully lit frame before the first eclipse of `truth`, and the frame 10 min later.
+fn first_eclipse_window(truth: &TruthSeries) -> (usize, usize) {
+    let lit = |k: usize| truth.frames[k].lit_fraction;
+    let entry = (1..truth.frames.len())
+        .find(|&k| lit(k - 1) >= 0.5 && lit(k) < 0.5)
+        .expect("the 15 m scenario has an eclipse");
+    let start = (0..entry).rev().find(|&k| lit(k) > 0.999).unwrap();
+    (start, start + 60)
+}
+
+/// Plots the temperatures of `nodes` (label, node, colour) over the run, with the lit fraction
+/// on the right axis, into `target/tmp/thermal/<stem>.{png,svg}`, and prints the path.
+fn plot_nodes(
+    stem: &str,
+    title: &str,
+    history: &ThermalHistory,
+    truth: &TruthSeries,
+    nodes: &[(&str, usize, plotters::style::RGBColor)],
+) {
+    let dir = std::path::Path::new(env!("CARGO_TARGET_TMPDIR")).join("thermal");
+    std::fs::create_dir_all(&dir).unwrap();
+    let points: Vec<Vec<(f64, f64)>> = nodes
+        .iter()
+        .map(|&(_, n, _)| {
+            history
+                .node_series(n)
+                .into_iter()
+                .map(|(t, v)| (t / 3600.0, v))
+                .collect()
+        })
+        .collect();
+    let series: Vec<Series> = nodes
+        .iter()
+        .zip(&points)
+        .map(|(&(label, _, color), points)| Series {
+            label,
+            points,
+            color,
+        })
+        .collect();
+    let lit: Vec<(f64, f64)> = truth
+        .frames
+        .iter()
+        .map(|f| (f.t / 3600.0, f.lit_fraction))
+        .collect();
+    let stem = dir.join(stem);
+    plot_series(
+        &stem,
+        title,
+        "time (h)",
+        "temperature (K)",
+        &series,
+        Some(&SecondaryAxis {
+            label: "lit fraction",
+            range: 0.0..1.05,
+            series: &[Series {
+                label: "lit fraction",
+                points: &lit,
+                color: plotters::style::RGBColor(120, 120, 120),
+            }],
+        }),
+    )
+    .unwrap();
+    println!("plot: {}.png / .svg", stem.display());
+}
+
 fn scenario_history() -> &'static ThermalHistory {
     static HISTORY: OnceLock<ThermalHistory> = OnceLock::new();
     HISTORY.get_or_init(|| {
@@ -442,13 +508,7 @@ fn arrays_cool_fast_and_the_bus_slowly_across_eclipse() {
         model.node_index("bus").unwrap(),
         model.node_index("wing +y").unwrap(),
     );
-    // The last fully lit frame before the first eclipse, and the frame 10 min later.
-    let lit = |k: usize| truth.frames[k].lit_fraction;
-    let entry = (1..truth.frames.len())
-        .find(|&k| lit(k - 1) >= 0.5 && lit(k) < 0.5)
-        .expect("the 15 m scenario has an eclipse");
-    let start = (0..entry).rev().find(|&k| lit(k) > 0.999).unwrap();
-    let later = start + 60;
+    let (start, later) = first_eclipse_window(truth);
     let dt = truth.frames[later].t - truth.frames[start].t;
     let change = |node: usize| history.temperature(later, node) - history.temperature(start, node);
     let rate = |node: usize| {
@@ -488,48 +548,24 @@ fn arrays_cool_fast_and_the_bus_slowly_across_eclipse() {
         .fold(0.0, f64::max);
     println!("wing asymmetry: {asym:.3} K");
 
-    let dir = std::path::Path::new(env!("CARGO_TARGET_TMPDIR")).join("thermal");
-    std::fs::create_dir_all(&dir).unwrap();
-    let hours = |s: Vec<(f64, f64)>| -> Vec<(f64, f64)> {
-        s.into_iter().map(|(t, v)| (t / 3600.0, v)).collect()
-    };
-    let bus_s = hours(history.node_series(bus));
-    let wing_s = hours(history.node_series(wing));
-    let lit: Vec<(f64, f64)> = truth
-        .frames
-        .iter()
-        .map(|f| (f.t / 3600.0, f.lit_fraction))
-        .collect();
-    let stem = dir.join("cloudsat_like_15m_range_temperatures");
-    plot_series(
-        &stem,
+    plot_nodes(
+        "cloudsat_like_15m_range_temperatures",
         "CloudSat-like target, 15 m range scenario",
-        "time (h)",
-        "temperature (K)",
+        history,
+        truth,
         &[
-            Series {
-                label: "bus (C = 2e5 J/K, MLI)",
-                points: &bus_s,
-                color: plotters::style::RGBColor(200, 40, 40),
-            },
-            Series {
-                label: "wing +y (2.5 kg/m²)",
-                points: &wing_s,
-                color: plotters::style::RGBColor(30, 90, 200),
-            },
+            (
+                "bus (C = 2e5 J/K, MLI)",
+                bus,
+                plotters::style::RGBColor(200, 40, 40),
+            ),
+            (
+                "wing +y (2.5 kg/m²)",
+                wing,
+                plotters::style::RGBColor(30, 90, 200),
+            ),
         ],
-        Some(&SecondaryAxis {
-            label: "lit fraction",
-            range: 0.0..1.05,
-            series: &[Series {
-                label: "lit fraction",
-                points: &lit,
-                color: plotters::style::RGBColor(120, 120, 120),
-            }],
-        }),
-    )
-    .unwrap();
-    println!("plot: {}.png / .svg", stem.display());
+    );
 }
 
 /// A quarter of the default step changes no temperature by more than this, K (measured 1.26e-6 K,
@@ -1031,12 +1067,7 @@ fn the_shipped_model_cools_its_wings_fast_and_its_core_slowly_in_eclipse() {
     .unwrap();
     let node = |name: &str| model.node_index(name).unwrap();
     let (core, wing, mli) = (node("bus_core"), node("wing_py"), node("mli_px"));
-    let lit = |k: usize| truth.frames[k].lit_fraction;
-    let entry = (1..truth.frames.len())
-        .find(|&k| lit(k - 1) >= 0.5 && lit(k) < 0.5)
-        .unwrap();
-    let start = (0..entry).rev().find(|&k| lit(k) > 0.999).unwrap();
-    let later = start + 60;
+    let (start, later) = first_eclipse_window(truth);
     let change = |n: usize| history.temperature(later, n) - history.temperature(start, n);
     println!(
         "shipped model, 10 min into eclipse: wing {:+.1} K (from {:.1}), MLI +x {:+.1} K (from {:.1}), bus core {:+.3} K (from {:.2})",
@@ -1049,43 +1080,17 @@ fn the_shipped_model_cools_its_wings_fast_and_its_core_slowly_in_eclipse() {
     );
     assert!(-change(wing) > SHIPPED_WING_MIN_DROP_K);
     assert!(change(core).abs() < SHIPPED_CORE_MAX_CHANGE_K);
-    let dir = std::path::Path::new(env!("CARGO_TARGET_TMPDIR")).join("thermal");
-    std::fs::create_dir_all(&dir).unwrap();
-    let hours = |n: usize| -> Vec<(f64, f64)> {
-        history
-            .node_series(n)
-            .into_iter()
-            .map(|(t, v)| (t / 3600.0, v))
-            .collect()
-    };
-    let (c, w, m) = (hours(core), hours(wing), hours(mli));
-    let stem = dir.join("cloudsat_15m_range_temperatures");
-    plot_series(
-        &stem,
+    plot_nodes(
+        "cloudsat_15m_range_temperatures",
         "vistir's CloudSat-like model, 15 m range scenario",
-        "time (h)",
-        "temperature (K)",
+        &history,
+        truth,
         &[
-            Series {
-                label: "bus core",
-                points: &c,
-                color: plotters::style::RGBColor(200, 40, 40),
-            },
-            Series {
-                label: "wing +y",
-                points: &w,
-                color: plotters::style::RGBColor(30, 90, 200),
-            },
-            Series {
-                label: "MLI +x",
-                points: &m,
-                color: plotters::style::RGBColor(40, 150, 60),
-            },
+            ("bus core", core, plotters::style::RGBColor(200, 40, 40)),
+            ("wing +y", wing, plotters::style::RGBColor(30, 90, 200)),
+            ("MLI +x", mli, plotters::style::RGBColor(40, 150, 60)),
         ],
-        None,
-    )
-    .unwrap();
-    println!("plot: {}.png", stem.display());
+    );
 }
 
 /// Measured on the shipped model: the wing drops 101.0 K and the core 0.204 K in the first
