@@ -100,12 +100,7 @@ pub fn run_render(args: RenderArgs) -> Result<(), Failure> {
         seconds = started.elapsed().as_secs_f64(),
         "thermal model and sensors ready"
     );
-    for band in ["vis", "tir"] {
-        let on = if band == "vis" {
-            args.band.vis()
-        } else {
-            args.band.tir()
-        };
+    for (band, on) in [("vis", args.band.vis()), ("tir", args.band.tir())] {
         if on {
             std::fs::create_dir_all(staged.join(band).join("raw"))?;
         }
