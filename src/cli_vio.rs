@@ -118,9 +118,25 @@ pub fn run_vio(args: VioArgs) -> Result<(), Failure> {
         .with_context(|| args.scenario.clone())
         .map_err(input_error)?;
     let started = std::time::Instant::now();
+    let mut latency_ms = Vec::new();
     let estimates = match args.modality {
-        Modality::Synthetic => run_synthetic(&args, &scenario, &truth, params, frames.clone())?,
-        m => run_images(&args, m, &scenario, &truth, params, frames.clone())?,
+        Modality::Synthetic => run_synthetic(
+            &args,
+            &scenario,
+            &truth,
+            params,
+            frames.clone(),
+            &mut latency_ms,
+        )?,
+        m => run_images(
+            &args,
+            m,
+            &scenario,
+            &truth,
+            params,
+            frames.clone(),
+            &mut latency_ms,
+        )?,
     };
     let seconds = started.elapsed().as_secs_f64();
     write_outputs(
@@ -131,6 +147,7 @@ pub fn run_vio(args: VioArgs) -> Result<(), Failure> {
         frames.start,
         args.modality,
         seconds,
+        &latency_ms,
     )?;
     let dest = staged.commit()?;
     let ok = estimates.iter().filter(|e| e.tracking_ok).count();
@@ -187,6 +204,7 @@ fn run_synthetic(
     truth: &TruthSeries,
     params: VioParams,
     frames: std::ops::Range<usize>,
+    latency_ms: &mut Vec<f64>,
 ) -> Result<Vec<FrameEstimate>, Failure> {
     let scene = SyntheticScene::new(
         SyntheticParams {
@@ -224,10 +242,12 @@ fn run_synthetic(
             vio.push_imu(&scene.imu_between(k - 1, k)[1..])?;
         }
         let obs = scene.observations(k)?;
-        out.push(
-            vio.push_observations(&obs)
-                .with_context(|| format!("frame {k}"))?,
-        );
+        let start = std::time::Instant::now();
+        let est = vio
+            .push_observations(&obs)
+            .with_context(|| format!("frame {k}"))?;
+        latency_ms.push(start.elapsed().as_secs_f64() * 1e3);
+        out.push(est);
         bar.inc(1);
     }
     bar.finish_and_clear();
@@ -290,6 +310,7 @@ fn run_images(
     truth: &TruthSeries,
     params: VioParams,
     frames: std::ops::Range<usize>,
+    latency_ms: &mut Vec<f64>,
 ) -> Result<Vec<FrameEstimate>, Failure> {
     let bands = match modality {
         Modality::Vis => Bands::Vis,
@@ -352,9 +373,11 @@ fn run_images(
         } else {
             &imu[(k - 1) * per + 1..=k * per]
         };
+        let start = std::time::Instant::now();
         let est = vio
             .push_frame(truth.frames[k].t, &img, Some(&mask), samples)
             .with_context(|| format!("frame {k}"))?;
+        latency_ms.push(start.elapsed().as_secs_f64() * 1e3);
         out.push(est);
         bar.inc(1);
     }
@@ -380,6 +403,22 @@ fn measured_imu(
     .measure_all(&t)
 }
 
+/// Median, 90th and 99th percentile (nearest rank) and maximum of per-frame latencies, ms.
+fn latency_summary(ms: &[f64]) -> serde_json::Value {
+    if ms.is_empty() {
+        return serde_json::Value::Null;
+    }
+    let mut s = ms.to_vec();
+    s.sort_by(f64::total_cmp);
+    let q = |p: f64| s[((s.len() - 1) as f64 * p).round() as usize];
+    serde_json::json!({
+        "median": q(0.5),
+        "p90": q(0.9),
+        "p99": q(0.99),
+        "max": s[s.len() - 1],
+    })
+}
+
 fn errors(est: &Pose<Target, Cam>, truth: &Pose<Target, Cam>) -> (f64, f64) {
     let dp = est.translation().distance(&truth.translation());
     let dr = (est.rotation().inverse() * truth.rotation())
@@ -396,6 +435,7 @@ fn write_outputs(
     first: usize,
     modality: Modality,
     seconds: f64,
+    latency_ms: &[f64],
 ) -> anyhow::Result<()> {
     write_file(&dir.join("estimate.tum"), |w| {
         tum::write_tum(w, estimates.iter().map(|e| (e.t, e.target_from_cam)))
@@ -453,6 +493,9 @@ fn write_outputs(
             "max": errs.iter().map(|e| e.1).fold(0.0, f64::max),
         },
         "seconds": seconds,
+        // Wall clock of each frame's VIO call (frontend + backend; the synthetic scene has no
+        // frontend), not of reading or conditioning the images. Timing, so not reproducible.
+        "latency_ms": latency_summary(latency_ms),
         "vistir_version": env!("CARGO_PKG_VERSION"),
     });
     std::fs::write(

@@ -137,8 +137,24 @@ pub fn gftt(
             });
         }
     }
-    let score = corner_score(img, params.block_size, params.harris_k);
-    let picked = select(&score, w, h, mask, params);
+    let picked = match mask.map(|m| mask_window(m, params)) {
+        // Nothing allowed: no corners (as the full-image selection would find).
+        Some(None) => Vec::new(),
+        Some(Some((x0, y0, cw, ch))) if (cw, ch) != (w, h) => {
+            let crop = |g: &GrayU8| g.crop(x0, y0, cw, ch).expect("the window lies inside");
+            let (sub, sub_mask) = (crop(img), mask.map(crop));
+            let score = corner_score(&sub, params.block_size, params.harris_k);
+            let mut picked = select(&score, cw, ch, sub_mask.as_ref(), params);
+            for p in &mut picked {
+                (p.0, p.1) = (p.0 + x0, p.1 + y0);
+            }
+            picked
+        }
+        _ => {
+            let score = corner_score(img, params.block_size, params.harris_k);
+            select(&score, w, h, mask, params)
+        }
+    };
     let mut points: Vec<[f32; 2]> = picked
         .iter()
         .map(|&(x, y, _)| [x as f32, y as f32])
@@ -158,6 +174,47 @@ pub fn gftt(
             octave: 0,
         })
         .collect())
+}
+
+/// The part of the image the selection needs when `mask` allows only some pixels: the mask's
+/// bounding box grown by `block / 2 + 2` px (a corner's 3×3 neighbours must have their
+/// full-image scores, and a score reads `block / 2 + 1` px around it, so the crop's own reflected
+/// borders touch none of them), its top-left corner moved down to a multiple of the min-distance
+/// cell so the spacing grid's cells are the full image's. Every score, candidate, tie order and
+/// grid test inside it is then the full image's, so the corners are identical and only the
+/// work shrinks to the target's box (`(x0, y0, width, height)`; `None` when the mask allows
+/// nothing). With [`Spread::Grid`], whose cells span the image, the whole image is used.
+fn mask_window(mask: &GrayU8, p: &GfttParams) -> Option<(usize, usize, usize, usize)> {
+    let (w, h) = mask.size();
+    if p.spread != Spread::None {
+        return Some((0, 0, w, h));
+    }
+    let (mut x_lo, mut x_hi, mut y_lo, mut y_hi) = (usize::MAX, 0, usize::MAX, 0);
+    for y in 0..h {
+        let row = mask.row(y);
+        let Some(first) = row.iter().position(|&v| v != 0) else {
+            continue;
+        };
+        let last = row
+            .iter()
+            .rposition(|&v| v != 0)
+            .expect("a non-zero sample exists");
+        (x_lo, x_hi) = (x_lo.min(first), x_hi.max(last + 1));
+        (y_lo, y_hi) = (y_lo.min(y), y + 1);
+    }
+    if x_hi == 0 {
+        return None;
+    }
+    let margin = p.block_size / 2 + 2;
+    let cell = if p.min_distance >= 1.0 {
+        p.min_distance.round_ties_even() as usize
+    } else {
+        1
+    };
+    let down = |v: usize| v.saturating_sub(margin) / cell * cell;
+    let (x0, y0) = (down(x_lo), down(y_lo));
+    let (x1, y1) = ((x_hi + margin).min(w), (y_hi + margin).min(h));
+    Some((x0, y0, x1 - x0, y1 - y0))
 }
 
 fn validate(p: &GfttParams) -> Result<(), FeatureError> {
@@ -665,6 +722,98 @@ mod tests {
         };
         let kp = gftt(&img, None, &spread).unwrap();
         assert!(kp.len() <= 8 && !kp.is_empty());
+    }
+
+    /// A seeded texture: box-blurred uniform noise with a few bright rectangles.
+    fn texture(w: usize, h: usize, seed: u64) -> GrayU8 {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        let noise: Vec<u8> = (0..w * h).map(|_| rng.random()).collect();
+        GrayU8::from_fn(w, h, |x, y| {
+            let mut s = 0u32;
+            for dy in 0..3 {
+                for dx in 0..3 {
+                    let (xx, yy) = ((x + dx).min(w - 1), (y + dy).min(h - 1));
+                    s += noise[yy * w + xx] as u32;
+                }
+            }
+            let bright = (x / 23 + y / 17) % 5 == 0;
+            (s / 9 / 2 + if bright { 120 } else { 0 }) as u8
+        })
+    }
+
+    /// The selection on the whole image, as `gftt` ran it before it cropped to the mask.
+    fn full_image_selection(img: &GrayU8, mask: &GrayU8, p: &GfttParams) -> Vec<[f32; 2]> {
+        let (w, h) = img.size();
+        let score = corner_score(img, p.block_size, p.harris_k);
+        let picked = select(&score, w, h, Some(mask), p);
+        let mut pts: Vec<[f32; 2]> = picked
+            .iter()
+            .map(|&(x, y, _)| [x as f32, y as f32])
+            .collect();
+        if let Some(sp) = &p.sub_pix {
+            corner_sub_pix(img, &mut pts, sp).unwrap();
+        }
+        pts
+    }
+
+    #[test]
+    fn cropping_to_the_mask_changes_no_corner() {
+        let (w, h) = (160, 120);
+        let img = texture(w, h, 11);
+        // Windows inside, touching each border, a corner blob, one pixel, and nothing.
+        let masks: Vec<GrayU8> = vec![
+            GrayU8::from_fn(w, h, |x, y| {
+                u8::from((37..101).contains(&x) && (29..77).contains(&y))
+            }),
+            GrayU8::from_fn(w, h, |x, y| u8::from(x < 40 && y > 20)),
+            GrayU8::from_fn(w, h, |x, y| u8::from(x > 131 && y < 9)),
+            GrayU8::from_fn(w, h, |x, y| {
+                u8::from((x as f64 - 90.0).hypot(y as f64 - 100.0) < 30.0)
+            }),
+            GrayU8::from_fn(w, h, |x, y| u8::from((x, y) == (80, 60))),
+            GrayU8::from_fn(w, h, |_, _| 0),
+        ];
+        let base = GfttParams {
+            max_corners: 60,
+            ..GfttParams::default()
+        };
+        let variants = [
+            base,
+            GfttParams {
+                min_distance: 7.4,
+                ..base
+            },
+            GfttParams {
+                min_distance: 0.0,
+                sub_pix: None,
+                ..base
+            },
+            GfttParams {
+                block_size: 5,
+                harris_k: Some(0.04),
+                ..base
+            },
+            GfttParams {
+                max_corners: 0,
+                min_distance: 3.0,
+                ..base
+            },
+        ];
+        let mut compared = 0;
+        for (mi, m) in masks.iter().enumerate() {
+            for (vi, p) in variants.iter().enumerate() {
+                let got: Vec<[f32; 2]> = gftt(&img, Some(m), p)
+                    .unwrap()
+                    .iter()
+                    .map(|k| [k.x, k.y])
+                    .collect();
+                let want = full_image_selection(&img, m, p);
+                assert_eq!(got, want, "mask {mi}, parameters {vi}");
+                compared += got.len();
+            }
+        }
+        assert!(compared > 200, "too few corners compared: {compared}");
     }
 
     #[test]

@@ -164,6 +164,23 @@ impl<T: Copy + Default> Gray<T> {
         &mut self.data[y * self.width..(y + 1) * self.width]
     }
 
+    /// The `width × height` sub-image whose top-left sample is (`x0`, `y0`), copied; `None` when
+    /// it does not lie inside the image.
+    pub fn crop(&self, x0: usize, y0: usize, width: usize, height: usize) -> Option<Self> {
+        if x0.checked_add(width)? > self.width || y0.checked_add(height)? > self.height {
+            return None;
+        }
+        let mut data = Vec::with_capacity(width * height);
+        for y in y0..y0 + height {
+            data.extend_from_slice(&self.row(y)[x0..x0 + width]);
+        }
+        Some(Self {
+            width,
+            height,
+            data,
+        })
+    }
+
     /// A new image with `f` applied to every sample.
     pub fn map<U: Copy + Default>(&self, f: impl FnMut(T) -> U) -> Gray<U> {
         Gray {
