@@ -27,7 +27,7 @@ use vistir::slam::graph::{
     Values, Var, Velocity,
 };
 use vistir::slam::preintegration::{Preintegrated, PreintegrationParams};
-use vistir::slam::smoother::{FixedLagSmoother, SmootherParams};
+use vistir::slam::smoother::{FixedLagSmoother, LandmarkLinks, SmootherParams};
 
 /// Worst pose difference over the 45 updates (measured 1.8e-9 m / 1.0e-10 rad: the windows
 /// converge to the relative tolerance 1e-10 and the marginals are linearised at points that
@@ -300,7 +300,12 @@ fn smoother_matches_gtsam_batch_fixed_lag_smoother() {
     let max_offset = f64s(&out["linearization_offsets"])
         .into_iter()
         .fold(0.0, f64::max);
-    let mut smoother = FixedLagSmoother::new(SmootherParams { lag: LAG, lm }).unwrap();
+    let mut smoother = FixedLagSmoother::new(SmootherParams {
+        lag: LAG,
+        lm,
+        ..Default::default()
+    })
+    .unwrap();
     let (mut wt, mut wr, mut wo) = (0.0f64, 0.0f64, 0.0f64);
     let mut n_marg = 0;
     let mut per_update = Vec::new();
@@ -435,4 +440,83 @@ fn smoother_rejects_bad_input_and_stays_unchanged() {
         s.update(u.0, u.1, &u.2).unwrap();
     }
     assert_eq!(SmootherParams::default().lag, 25.0);
+}
+
+/// Worst difference between [`LandmarkLinks::MarginalizeWithExpired`] and gtsam's rule with the
+/// same landmarks re-stamped by the caller to expire now: measured 2.8e-17 (the two marginalise
+/// the same keys in another order; the bound allows a few ulps of order-one values).
+const RESTAMP_TOL: f64 = 1e-15;
+
+/// `MarginalizeWithExpired` is gtsam's rule (checked against gtsam above) applied to a window
+/// whose landmarks linked to an expiring key are re-stamped to expire with it.
+#[test]
+fn marginalizing_linked_landmarks_equals_restamping_them() {
+    let lm = lm_params();
+    let mut with = FixedLagSmoother::new(SmootherParams {
+        lag: LAG,
+        lm: lm.clone(),
+        landmark_links: LandmarkLinks::MarginalizeWithExpired,
+    })
+    .unwrap();
+    let mut restamped = FixedLagSmoother::new(SmootherParams {
+        lag: LAG,
+        lm,
+        landmark_links: LandmarkLinks::Marginalize,
+    })
+    .unwrap();
+    let (mut worst, mut n_linked) = (0.0f64, 0);
+    for (n, (a, b)) in sequence(17).into_iter().zip(sequence(17)).enumerate() {
+        // What `restamped` will expire in this update, and the landmarks sharing a factor
+        // (held or new) with those keys: stamp them just below the cut-off.
+        let mut stamps: std::collections::BTreeMap<RawKey, f64> = restamped.timestamps().clone();
+        stamps.extend(b.2.iter().copied());
+        let latest = stamps.values().copied().fold(f64::NEG_INFINITY, f64::max);
+        let cutoff = latest - LAG;
+        let expired: Vec<RawKey> = stamps
+            .iter()
+            .filter(|(_, t)| **t < cutoff)
+            .map(|(k, _)| *k)
+            .collect();
+        let mut linked = std::collections::BTreeSet::new();
+        for keys in restamped
+            .graph()
+            .factors()
+            .iter()
+            .map(|f| f.keys().to_vec())
+            .chain(b.0.iter().map(|f| f.keys().to_vec()))
+        {
+            if keys.iter().any(|k| expired.contains(k)) {
+                linked.extend(keys.into_iter().filter(|k| {
+                    k.kind == vistir::slam::graph::values::VarKind::Landmark && !expired.contains(k)
+                }));
+            }
+        }
+        let mut b_stamps = b.2.clone();
+        b_stamps.extend(linked.iter().map(|k| (*k, cutoff - 0.5)));
+        let ra = with.update(a.0, a.1, &a.2).unwrap();
+        restamped.update(b.0, b.1, &b_stamps).unwrap();
+        assert_eq!(
+            ra.also_marginalized,
+            linked.iter().copied().collect::<Vec<_>>(),
+            "update {n}: the landmarks marginalised with the expired keys"
+        );
+        n_linked += linked.len();
+        let (ea, eb) = (with.estimate(), restamped.estimate());
+        let ka: Vec<RawKey> = ea.keys().collect();
+        assert_eq!(ka, eb.keys().collect::<Vec<_>>(), "window after update {n}");
+        for k in ka {
+            let d = ea
+                .get_raw(k)
+                .unwrap()
+                .local(eb.get_raw(k).unwrap())
+                .unwrap();
+            worst = worst.max(d.amax());
+        }
+    }
+    eprintln!(
+        "MarginalizeWithExpired vs re-stamped Marginalize over {N_KF} updates: {n_linked} \
+         landmarks marginalised early, worst difference {worst:.2e}"
+    );
+    assert!(n_linked > 50, "only {n_linked} landmarks were linked");
+    assert!(worst <= RESTAMP_TOL, "worst difference {worst:e}");
 }

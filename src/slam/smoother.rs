@@ -49,10 +49,29 @@ use std::collections::BTreeMap;
 
 use nalgebra::DVector;
 
+use super::graph::values::VarKind;
 use super::graph::{
     DenseLinearPrior, Factor, FactorGraph, GraphError, LmParams, LmReport, RawKey, Values,
     marginalize, optimize_held,
 };
+
+/// What happens, when keys expire, to their factors with landmarks that stay in the window.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum LandmarkLinks {
+    /// gtsam's rule: marginalised with the expired keys, so the dense prior links the staying
+    /// landmarks to the separator (exact, but the prior grows with every landmark the expired
+    /// pose saw, and those landmarks can no longer be Schur-eliminated). The default.
+    Marginalize,
+    /// The staying landmarks linked to an expired key are marginalised with it, all their
+    /// factors included — as a fixed-lag smoother over smart factors does (Kimera-VIO): the
+    /// prior then links only the window's non-landmark keys their other observations touch,
+    /// every landmark left stays Schur-eliminable, and no information is dropped. The
+    /// landmarks go earlier than their timestamps ([`SmootherReport::also_marginalized`]);
+    /// a VIO re-triangulates their tracks from new observations. Equal to
+    /// [`LandmarkLinks::Marginalize`] with those landmarks re-stamped to expire now
+    /// (`tests/smoother_gtsam.rs`).
+    MarginalizeWithExpired,
+}
 
 /// Settings of the fixed-lag smoother.
 #[derive(Clone, Debug, PartialEq)]
@@ -62,6 +81,9 @@ pub struct SmootherParams {
     pub lag: f64,
     /// The optimiser run at every update. Default gtsam's `LevenbergMarquardtParams()`.
     pub lm: LmParams,
+    /// Expired keys' factors with staying landmarks. Default [`LandmarkLinks::Marginalize`]
+    /// (gtsam's).
+    pub landmark_links: LandmarkLinks,
 }
 
 impl Default for SmootherParams {
@@ -69,6 +91,7 @@ impl Default for SmootherParams {
         Self {
             lag: 25.0,
             lm: LmParams::default(),
+            landmark_links: LandmarkLinks::Marginalize,
         }
     }
 }
@@ -80,6 +103,9 @@ pub struct SmootherReport {
     pub lm: Option<LmReport>,
     /// Keys marginalised after the optimisation, sorted.
     pub marginalized: Vec<RawKey>,
+    /// With [`LandmarkLinks::MarginalizeWithExpired`]: the staying landmarks marginalised
+    /// with the expired keys, sorted.
+    pub also_marginalized: Vec<RawKey>,
     /// Variables and factors left in the window.
     pub n_variables: usize,
     pub n_factors: usize,
@@ -214,12 +240,22 @@ impl FixedLagSmoother {
             self.refresh_estimate()?;
             Some(report)
         };
+        let mut also_marginalized = Vec::new();
         if !expired.is_empty() {
-            self.marginalize(&expired)?;
+            match self.params.landmark_links {
+                LandmarkLinks::Marginalize => self.marginalize(&expired)?,
+                LandmarkLinks::MarginalizeWithExpired => {
+                    also_marginalized = self.linked_landmarks(&expired);
+                    let mut all = expired.clone();
+                    all.extend(also_marginalized.iter().copied());
+                    self.marginalize(&all)?;
+                }
+            }
         }
         Ok(SmootherReport {
             lm,
             marginalized: expired,
+            also_marginalized,
             n_variables: self.estimate.len(),
             n_factors: self.graph.len(),
         })
@@ -232,6 +268,19 @@ impl FixedLagSmoother {
         }
         self.estimate = est;
         Ok(())
+    }
+
+    /// The staying landmarks that share a factor with an `expired` key, sorted.
+    fn linked_landmarks(&self, expired: &[RawKey]) -> Vec<RawKey> {
+        let mut out = std::collections::BTreeSet::new();
+        for f in self.graph.factors() {
+            if f.keys().iter().any(|k| expired.contains(k)) {
+                out.extend(f.keys().iter().copied().filter(|k| {
+                    k.kind == VarKind::Landmark && !expired.contains(k) && !self.held.contains(*k)
+                }));
+            }
+        }
+        out.into_iter().collect()
     }
 
     /// Replaces the factors touching `keys` by their marginal on the separator, linearised at

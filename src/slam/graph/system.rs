@@ -82,15 +82,41 @@ impl Ordering {
     }
 }
 
+/// Reduced systems up to this many scalars are assembled and factored dense (faer's blocked
+/// LLᵀ): the VIO's window (25 keyframes × 15 plus a few) is a few hundred, where a dense solve
+/// beats building, ordering and factoring a sparse matrix whose Schur complement is nearly
+/// full anyway. Larger systems use faer's sparse LLᵀ. Same equations either way (the choice
+/// only changes the rounding).
+const DENSE_MAX_DIM: usize = 2000;
+
+/// The largest variable dimension (pose, bias).
+const MAX_DIM: usize = 6;
+
+/// One `H_cl` block (reduced variable × landmark), its `dim` rows used.
+#[derive(Clone, Copy)]
+struct Link {
+    var: usize,
+    offset: usize,
+    dim: usize,
+    w: nalgebra::SMatrix<f64, MAX_DIM, 3>,
+}
+
+/// The reduced-variable blocks of `H`.
+enum Reduced {
+    /// The upper triangle of the whole `n × n` matrix.
+    Dense(faer::Mat<f64>),
+    /// Blocks `(var_i, var_j)` with `i ≤ j`.
+    Blocks(BTreeMap<(usize, usize), DMatrix<f64>>),
+}
+
 /// Undamped `H` and `g` in the ordering's block structure.
 pub(crate) struct Assembly {
-    /// Reduced blocks `(var_i, var_j)` with `i ≤ j`.
-    hcc: BTreeMap<(usize, usize), DMatrix<f64>>,
+    hcc: Reduced,
     gc: DVector<f64>,
     hll: Vec<Matrix3<f64>>,
     gl: Vec<Vector3<f64>>,
-    /// Per eliminated landmark: (reduced var, `H_cl` block `d_c × 3`).
-    hcl: Vec<BTreeMap<usize, DMatrix<f64>>>,
+    /// Per eliminated landmark, its `H_cl` blocks sorted by reduced variable.
+    hcl: Vec<Vec<Link>>,
 }
 
 /// A solved step: reduced part and eliminated landmarks.
@@ -99,15 +125,30 @@ pub(crate) struct Step {
     pub dl: Vec<Vector3<f64>>,
 }
 
+/// `out += aᵀ b` for `a` (m × p) and `b` (m × q), into the `p × q` block at `(r0, c0)`.
+fn add_at_b(a: &DMatrix<f64>, b: &DMatrix<f64>, out: &mut faer::Mat<f64>, r0: usize, c0: usize) {
+    for j in 0..b.ncols() {
+        for i in 0..a.ncols() {
+            let v: f64 = a.column(i).dot(&b.column(j));
+            out[(r0 + i, c0 + j)] += v;
+        }
+    }
+}
+
 impl Assembly {
     pub fn new(ord: &Ordering, lins: &[Linearized]) -> Result<Self, GraphError> {
         let ne = ord.eliminated.len();
+        let n = ord.n_reduced;
         let mut a = Assembly {
-            hcc: BTreeMap::new(),
-            gc: DVector::zeros(ord.n_reduced),
+            hcc: if n <= DENSE_MAX_DIM {
+                Reduced::Dense(faer::Mat::zeros(n, n))
+            } else {
+                Reduced::Blocks(BTreeMap::new())
+            },
+            gc: DVector::zeros(n),
             hll: vec![Matrix3::zeros(); ne],
             gl: vec![Vector3::zeros(); ne],
-            hcl: vec![BTreeMap::new(); ne],
+            hcl: vec![Vec::new(); ne],
         };
         for lin in lins {
             let slots: Vec<Slot> = lin
@@ -126,19 +167,52 @@ impl Assembly {
                 }
                 for (j, bj) in lin.blocks.iter().enumerate() {
                     match (slots[i], slots[j]) {
-                        (Slot::Reduced { var: vi, .. }, Slot::Reduced { var: vj, .. }) => {
-                            if vi <= vj {
-                                a.hcc
-                                    .entry((vi, vj))
+                        (
+                            Slot::Reduced {
+                                var: vi,
+                                offset: oi,
+                            },
+                            Slot::Reduced {
+                                var: vj,
+                                offset: oj,
+                            },
+                        ) if vi <= vj => match &mut a.hcc {
+                            Reduced::Dense(h) => add_at_b(bi, bj, h, oi, oj),
+                            Reduced::Blocks(b) => {
+                                b.entry((vi, vj))
                                     .or_insert_with(|| DMatrix::zeros(bi.ncols(), bj.ncols()))
                                     .gemm_tr(1.0, bi, bj, 1.0);
                             }
-                        }
-                        (Slot::Reduced { var, .. }, Slot::Eliminated(l)) => {
-                            a.hcl[l]
-                                .entry(var)
-                                .or_insert_with(|| DMatrix::zeros(bi.ncols(), bj.ncols()))
-                                .gemm_tr(1.0, bi, bj, 1.0);
+                        },
+                        (Slot::Reduced { var, offset }, Slot::Eliminated(l)) => {
+                            let links = &mut a.hcl[l];
+                            let at = match links.binary_search_by_key(&var, |k| k.var) {
+                                Ok(at) => at,
+                                Err(at) => {
+                                    if bi.ncols() > MAX_DIM {
+                                        return Err(GraphError::DimensionMismatch(format!(
+                                            "a {}-dimensional variable beside a landmark",
+                                            bi.ncols()
+                                        )));
+                                    }
+                                    links.insert(
+                                        at,
+                                        Link {
+                                            var,
+                                            offset,
+                                            dim: bi.ncols(),
+                                            w: nalgebra::SMatrix::zeros(),
+                                        },
+                                    );
+                                    at
+                                }
+                            };
+                            let w = &mut links[at].w;
+                            for c in 0..3 {
+                                for r in 0..bi.ncols() {
+                                    w[(r, c)] += bi.column(r).dot(&bj.column(c));
+                                }
+                            }
                         }
                         (Slot::Eliminated(l), Slot::Eliminated(m)) => {
                             // Only the same landmark can meet itself (Ordering guarantees it).
@@ -147,7 +221,7 @@ impl Assembly {
                                 a.hll[l] += Matrix3::from_column_slice(blk.as_slice());
                             }
                         }
-                        (Slot::Eliminated(_), Slot::Reduced { .. }) => {}
+                        _ => {}
                     }
                 }
             }
@@ -159,37 +233,71 @@ impl Assembly {
     /// system is not positive definite.
     pub fn solve(&self, ord: &Ordering, lambda: f64) -> Result<Step, GraphError> {
         let n = ord.n_reduced;
-        let mut s = self.hcc.clone();
-        for (var, (key, _)) in ord.reduced.iter().enumerate() {
-            let d = key.kind.dim();
-            let blk = s.entry((var, var)).or_insert_with(|| DMatrix::zeros(d, d));
-            for i in 0..d {
-                blk[(i, i)] += lambda;
-            }
-        }
         let mut rhs = -&self.gc;
         let mut vinv = Vec::with_capacity(self.hll.len());
+        let mut s = match &self.hcc {
+            Reduced::Dense(h) => {
+                let mut s = h.clone();
+                for i in 0..n {
+                    s[(i, i)] += lambda;
+                }
+                Reduced::Dense(s)
+            }
+            Reduced::Blocks(b) => {
+                let mut s = b.clone();
+                for (var, (key, _)) in ord.reduced.iter().enumerate() {
+                    let d = key.kind.dim();
+                    let blk = s.entry((var, var)).or_insert_with(|| DMatrix::zeros(d, d));
+                    for i in 0..d {
+                        blk[(i, i)] += lambda;
+                    }
+                }
+                Reduced::Blocks(s)
+            }
+        };
         for (l, h) in self.hll.iter().enumerate() {
             let v = h + Matrix3::identity() * lambda;
             let inv = v.cholesky().map(|c| c.inverse()).ok_or_else(|| {
                 GraphError::SingularSystem(format!("landmark block {}", ord.eliminated[l]))
             })?;
-            let cams: Vec<(usize, &DMatrix<f64>)> =
-                self.hcl[l].iter().map(|(c, w)| (*c, w)).collect();
-            // Yᵀ_c = V⁻¹ W_cᵀ (3 × d_c) and W_cᵀ, so that S_ab −= Y_a W_bᵀ is one gemm_tr.
-            let inv_d = DMatrix::from_column_slice(3, 3, inv.as_slice());
-            let wt: Vec<DMatrix<f64>> = cams.iter().map(|(_, w)| w.transpose()).collect();
-            let yt: Vec<DMatrix<f64>> = wt.iter().map(|w| &inv_d * w).collect();
-            let gl = DVector::from_column_slice(self.gl[l].as_slice());
-            // `cams` is sorted by reduced index, so ca ≤ cb below.
-            for (a, &(ca, _)) in cams.iter().enumerate() {
-                let off = ord.reduced[ca].1;
-                let mut rv = rhs.rows_mut(off, yt[a].ncols());
-                rv.gemv_tr(1.0, &yt[a], &gl, 1.0);
-                for (b, &(cb, _)) in cams.iter().enumerate().skip(a) {
-                    let (da, db) = (yt[a].ncols(), wt[b].ncols());
-                    let e = s.entry((ca, cb)).or_insert_with(|| DMatrix::zeros(da, db));
-                    e.gemm_tr(-1.0, &yt[a], &wt[b], 1.0);
+            let links = &self.hcl[l];
+            // Y_a = W_a V⁻¹ (d_a × 3), so that S_ab −= Y_a W_bᵀ and rhs_a += Y_a g_l.
+            let y: Vec<nalgebra::SMatrix<f64, MAX_DIM, 3>> =
+                links.iter().map(|k| k.w * inv).collect();
+            let yg: Vec<nalgebra::SVector<f64, MAX_DIM>> =
+                y.iter().map(|y| y * self.gl[l]).collect();
+            // `links` is sorted by reduced index, so a ≤ b below.
+            for (a, ka) in links.iter().enumerate() {
+                for r in 0..ka.dim {
+                    rhs[ka.offset + r] += yg[a][r];
+                }
+                for kb in &links[a..] {
+                    match &mut s {
+                        Reduced::Dense(m) => {
+                            let blk = y[a] * kb.w.transpose();
+                            for c in 0..kb.dim {
+                                let col = &mut m.col_as_slice_mut(kb.offset + c)
+                                    [ka.offset..ka.offset + ka.dim];
+                                for (r, v) in col.iter_mut().enumerate() {
+                                    *v -= blk[(r, c)];
+                                }
+                            }
+                        }
+                        Reduced::Blocks(m) => {
+                            let e = m
+                                .entry((ka.var, kb.var))
+                                .or_insert_with(|| DMatrix::zeros(ka.dim, kb.dim));
+                            for c in 0..kb.dim {
+                                for r in 0..ka.dim {
+                                    let mut v = 0.0;
+                                    for t in 0..3 {
+                                        v += y[a][(r, t)] * kb.w[(c, t)];
+                                    }
+                                    e[(r, c)] -= v;
+                                }
+                            }
+                        }
+                    }
                 }
             }
             vinv.push(inv);
@@ -197,24 +305,36 @@ impl Assembly {
         let dc = if n == 0 {
             Vec::new()
         } else {
-            let mut trip = Vec::new();
-            for (&(vi, vj), blk) in &s {
-                let (oi, oj) = (ord.reduced[vi].1, ord.reduced[vj].1);
-                for c in 0..blk.ncols() {
-                    for r in 0..blk.nrows() {
-                        if vi != vj || r <= c {
-                            trip.push(Triplet::new(oi + r, oj + c, blk[(r, c)]));
+            let mut x = faer::Mat::<f64>::from_fn(n, 1, |i, _| rhs[i]);
+            match &s {
+                Reduced::Dense(m) => {
+                    let llt = m.llt(Side::Upper).map_err(|e| {
+                        GraphError::SingularSystem(format!("reduced system: {e:?}"))
+                    })?;
+                    llt.solve_in_place_with_conj(faer::Conj::No, x.as_mut());
+                }
+                Reduced::Blocks(blocks) => {
+                    let mut trip = Vec::new();
+                    for (&(vi, vj), blk) in blocks {
+                        let (oi, oj) = (ord.reduced[vi].1, ord.reduced[vj].1);
+                        for c in 0..blk.ncols() {
+                            for r in 0..blk.nrows() {
+                                if vi != vj || r <= c {
+                                    trip.push(Triplet::new(oi + r, oj + c, blk[(r, c)]));
+                                }
+                            }
                         }
                     }
+                    let mat = SparseColMat::<usize, f64>::try_new_from_triplets(n, n, &trip)
+                        .map_err(|e| {
+                            GraphError::SingularSystem(format!("sparse assembly: {e:?}"))
+                        })?;
+                    let llt = mat.sp_cholesky(Side::Upper).map_err(|e| {
+                        GraphError::SingularSystem(format!("reduced system: {e:?}"))
+                    })?;
+                    llt.solve_in_place_with_conj(faer::Conj::No, x.as_mut());
                 }
             }
-            let mat = SparseColMat::<usize, f64>::try_new_from_triplets(n, n, &trip)
-                .map_err(|e| GraphError::SingularSystem(format!("sparse assembly: {e:?}")))?;
-            let llt = mat
-                .sp_cholesky(Side::Upper)
-                .map_err(|e| GraphError::SingularSystem(format!("reduced system: {e:?}")))?;
-            let mut x = faer::Mat::<f64>::from_fn(n, 1, |i, _| rhs[i]);
-            llt.solve_in_place_with_conj(faer::Conj::No, x.as_mut());
             let dc: Vec<f64> = (0..n).map(|i| x[(i, 0)]).collect();
             if dc.iter().any(|v| !v.is_finite()) {
                 return Err(GraphError::SingularSystem("non-finite step".into()));
@@ -224,10 +344,12 @@ impl Assembly {
         let mut dl = Vec::with_capacity(self.hll.len());
         for (l, inv) in vinv.iter().enumerate() {
             let mut b = -self.gl[l];
-            for (&c, w) in &self.hcl[l] {
-                let off = ord.reduced[c].1;
-                let d = DVector::from_column_slice(&dc[off..off + w.nrows()]);
-                b -= Vector3::from_column_slice((w.transpose() * d).as_slice());
+            for k in &self.hcl[l] {
+                for c in 0..3 {
+                    for r in 0..k.dim {
+                        b[c] -= k.w[(r, c)] * dc[k.offset + r];
+                    }
+                }
             }
             dl.push(inv * b);
         }

@@ -81,7 +81,7 @@ use super::graph::{
     ProjectionFactor, RawKey, RobustLoss, Values, VelocityKey,
 };
 use super::preintegration::{ImuBias, Preintegrated, PreintegrationParams};
-use super::smoother::{FixedLagSmoother, SmootherParams};
+use super::smoother::{FixedLagSmoother, LandmarkLinks, SmootherParams};
 use super::types::{FrameEstimate, FrameObservations};
 use crate::camera::Intrinsics;
 use crate::frames::{Cam, Pose, Target, Vector3};
@@ -98,6 +98,22 @@ pub const TIME_EPS_S: f64 = 1e-9;
 /// density of (1e-8 m/s²)²/s lets the accelerometer bias move 3e-8 m/s² per 10 s keyframe —
 /// constant for all practical purposes. Same floor (in (rad/s)²/s) for the gyro.
 pub const MIN_BIAS_WALK_DENSITY: f64 = 1e-16;
+
+/// The VIO's Levenberg–Marquardt: gtsam's defaults with at most 5 accepted steps and λ capped
+/// at 1. Kimera runs one incremental Gauss–Newton (iSAM2) update per keyframe; each window
+/// here starts from the previous one's solution plus the IMU prediction of the new state, so
+/// a few steps converge it, and the λ trials past 1 — four orders of magnitude below the pose
+/// blocks of the Hessian at 15 m with σ = 3 px — only confirm that no step decreases the cost
+/// any more (the fixed-lag loop climbs λ to its upper bound before it stops). Measured on the
+/// synthetic 15m-range run (150 frames, 0.5 px, the paper's IMU): mean position error 0.0966 m
+/// either way, max 0.270 m (0.294 m with gtsam's), median per-frame latency 36 ms against 50 ms.
+pub fn vio_lm_params() -> LmParams {
+    LmParams {
+        max_iterations: 5,
+        lambda_upper_bound: 1.0,
+        ..LmParams::default()
+    }
+}
 
 /// Settings of the backend; `Default` is Kimera's (SPECS §6) where it has one.
 #[derive(Clone, Debug, PartialEq)]
@@ -125,8 +141,13 @@ pub struct VioParams {
     /// Longest an IMU sample may be held (to the next sample or the frame), s: a longer
     /// stretch without samples is an [`SlamError::ImuGap`]. Default 1 (ten periods at 10 Hz).
     pub max_imu_gap_s: f64,
-    /// Levenberg–Marquardt of each smoother update. Default gtsam's.
+    /// Levenberg–Marquardt of each smoother update. Default [`vio_lm_params`]: gtsam's, with
+    /// at most 5 accepted steps and λ capped at 1.
     pub lm: LmParams,
+    /// What happens to the landmarks an expiring keyframe saw. Default
+    /// [`LandmarkLinks::MarginalizeWithExpired`] (Kimera's smart-factor behaviour, see the
+    /// module doc: the per-frame cost); [`LandmarkLinks::Marginalize`] is gtsam's rule.
+    pub landmark_links: LandmarkLinks,
     /// The image frontend of [`Vio::push_frame`]. Default Kimera's (SPECS §6).
     pub frontend: FrontendParams,
     /// IMU noise model and gravity. Default the paper's table at 10 Hz, zero gravity. Bias
@@ -146,7 +167,8 @@ impl Default for VioParams {
             min_observations: 10,
             max_keyframe_interval_s: 10.0,
             max_imu_gap_s: 1.0,
-            lm: LmParams::default(),
+            lm: vio_lm_params(),
+            landmark_links: LandmarkLinks::MarginalizeWithExpired,
             frontend: FrontendParams::default(),
             preintegration: PreintegrationParams::default(),
         }
@@ -339,6 +361,7 @@ impl Vio {
         let smoother = FixedLagSmoother::new(SmootherParams {
             lag: params.lag_keyframes,
             lm: params.lm.clone(),
+            landmark_links: params.landmark_links,
         })
         .map_err(graph_err(0))?;
         let mut vio = Self {

@@ -1,0 +1,212 @@
+//! Per-frame latency of the monocular VIO (`slam::vio::Vio::push_frame`: frontend + backend) on
+//! rendered 1024×1024 VIS frames of the `15m-range` scenario, with the scenario's noisy IMU, on
+//! one core (a rayon pool of 1) — issue #6's goal: median ≤ 30 ms with ~300 tracked features.
+//!
+//! Setup (untimed): the scenario's truth, [`FRAMES`] VIS frames rendered as `vistir render`
+//! renders them, each conditioned as `vistir vio --modality vis` conditions it (threshold mask,
+//! masking, CLAHE). Then:
+//!
+//! * One explicit pass over the frames prints the distribution of the per-frame latency
+//!   (median, p90, p99, max) of the frames after the window has filled ([`WARMUP`] keyframes,
+//!   the smoother's 25-keyframe lag), split into the frontend alone (`Frontend::process` on
+//!   the same frames in a second pass) and the whole `push_frame`, with the tracks per frame.
+//! * criterion's `push_frame_1thread`: one iteration is one frame pushed into a VIO whose
+//!   window is full; when the frames run out the VIO is rebuilt and warmed (untimed).
+//!
+//! Run with `cargo bench --bench vio_latency`. Figures are in the module doc of `slam::vio`
+//! and in the closing notes (load average beside them: the machine's 2 cores are shared).
+
+use std::time::{Duration, Instant};
+
+use criterion::{Criterion, criterion_group, criterion_main};
+use vistir::fusion::pipeline::PreprocessParams;
+use vistir::imgproc::clahe::clahe_u8;
+use vistir::imgproc::mask::{apply_mask, target_mask};
+use vistir::imgproc::{Gray, GrayU8};
+use vistir::imu::{ImuSample, ImuSimulator};
+use vistir::render::cloudsat;
+use vistir::render::pipeline::{Bands, ScenarioRenderer};
+use vistir::scenario::{Scenario, generate_truth};
+use vistir::slam::frontend::{Frontend, gyro_rotation};
+use vistir::slam::preintegration::PreintegrationParams;
+use vistir::slam::synthetic::initial_from_truth;
+use vistir::slam::vio::{Vio, VioParams};
+
+/// Frames rendered (10 s apart, every one a keyframe at the scenarios' 0.1 Hz).
+const FRAMES: usize = 48;
+/// Frames pushed before timing starts: the smoother's window (25 keyframes) fills.
+const WARMUP: usize = 26;
+
+struct Sequence {
+    params: VioParams,
+    initial: vistir::slam::vio::VioInitial,
+    intrinsics: vistir::camera::Intrinsics,
+    /// (t, conditioned image, mask, IMU samples since the previous frame).
+    frames: Vec<(f64, GrayU8, GrayU8, Vec<ImuSample>)>,
+}
+
+fn sequence() -> Sequence {
+    let scenario = Scenario::resolve("15m-range").expect("built-in scenario");
+    let truth = generate_truth(&scenario, |_| {}).expect("truth");
+    let renderer = ScenarioRenderer::new(&scenario, &truth, cloudsat()).expect("renderer");
+    let imu = ImuSimulator::new(
+        scenario.imu.clone(),
+        scenario.timing.imu_rate_hz,
+        scenario.seeds.imu,
+    )
+    .measure_all(&truth.imu());
+    let per = truth.imu_per_frame;
+    let pre = PreprocessParams::default();
+    let frames = (0..FRAMES)
+        .map(|k| {
+            let raw = renderer.render(k, Bands::Vis).expect("render");
+            let vis = raw.vis.expect("VIS band").sensor.image;
+            let mask = target_mask(&vis, &pre.mask).expect("mask");
+            let mut masked = Gray::new(0, 0);
+            apply_mask(&vis, &mask, &mut masked).expect("apply mask");
+            let mut img = Gray::new(0, 0);
+            clahe_u8(&masked, &pre.clahe, &mut img).expect("clahe");
+            let samples = if k == 0 {
+                imu[..=0].to_vec()
+            } else {
+                imu[(k - 1) * per + 1..=k * per].to_vec()
+            };
+            (truth.frames[k].t, img, mask, samples)
+        })
+        .collect();
+    let params = VioParams {
+        preintegration: PreintegrationParams::from_imu_noise(
+            &scenario.imu,
+            scenario.timing.imu_rate_hz,
+            vistir::frames::Vector3::zeros(),
+        )
+        .expect("IMU params"),
+        ..VioParams::default()
+    };
+    Sequence {
+        params,
+        initial: initial_from_truth(&truth.frames[0]),
+        intrinsics: scenario.cameras.vis.intrinsics(),
+        frames,
+    }
+}
+
+impl Sequence {
+    fn vio(&self) -> Vio {
+        Vio::new(self.params.clone(), self.intrinsics, self.initial.clone()).expect("vio")
+    }
+
+    fn push(&self, vio: &mut Vio, k: usize) -> usize {
+        let (t, img, mask, imu) = &self.frames[k];
+        vio.push_frame(*t, img, Some(mask), imu)
+            .expect("push_frame")
+            .n_inliers
+    }
+}
+
+fn quantile(sorted: &[f64], q: f64) -> f64 {
+    sorted[((sorted.len() - 1) as f64 * q).round() as usize]
+}
+
+fn summary(name: &str, mut ms: Vec<f64>) {
+    ms.sort_by(f64::total_cmp);
+    println!(
+        "{name}: {} frames, median {:.2} ms, p90 {:.2}, p99 {:.2}, max {:.2}, min {:.2}",
+        ms.len(),
+        quantile(&ms, 0.5),
+        quantile(&ms, 0.9),
+        quantile(&ms, 0.99),
+        ms[ms.len() - 1],
+        ms[0]
+    );
+}
+
+fn vio_latency(c: &mut Criterion) {
+    let seq = sequence();
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(1)
+        .build()
+        .expect("pool");
+
+    // The distribution over one pass, and the frontend alone on the same frames.
+    pool.install(|| {
+        let mut vio = seq.vio();
+        let mut total = Vec::new();
+        let mut tracks = Vec::new();
+        for k in 0..FRAMES {
+            let start = Instant::now();
+            let (t, img, mask, imu) = &seq.frames[k];
+            let est = vio
+                .push_frame(*t, img, Some(mask), imu)
+                .expect("push_frame");
+            if k >= WARMUP {
+                total.push(start.elapsed().as_secs_f64() * 1e3);
+                tracks.push(vio.frontend_stats().map_or(0, |s| s.tracks_in));
+                assert!(est.tracking_ok, "frame {k} lost tracking");
+            }
+        }
+        let mut front = Frontend::new(
+            seq.params.frontend.clone(),
+            seq.intrinsics,
+            seq.frames[0].1.size(),
+        )
+        .expect("frontend");
+        let mut front_ms = Vec::new();
+        let mut all_imu: Vec<ImuSample> = Vec::new();
+        for k in 0..FRAMES {
+            let (t, img, mask, imu) = &seq.frames[k];
+            all_imu.extend(imu.iter().copied());
+            let rot = (k > 0).then(|| {
+                gyro_rotation(
+                    &all_imu,
+                    seq.frames[k - 1].0,
+                    *t,
+                    &nalgebra::Vector3::zeros(),
+                )
+                .expect("gyro")
+            });
+            let start = Instant::now();
+            front.process(*t, img, Some(mask), rot).expect("process");
+            if k >= WARMUP {
+                front_ms.push(start.elapsed().as_secs_f64() * 1e3);
+            }
+        }
+        summary("push_frame (frontend + backend), 1 thread", total);
+        summary("frontend alone, 1 thread", front_ms);
+        tracks.sort_unstable();
+        println!(
+            "tracks carried into each timed frame: median {}, min {}, max {}",
+            tracks[tracks.len() / 2],
+            tracks[0],
+            tracks[tracks.len() - 1]
+        );
+    });
+
+    let mut group = c.benchmark_group("vio_15m_range_vis_1024");
+    group.sample_size(20);
+    let mut vio = seq.vio();
+    let mut next = FRAMES;
+    group.bench_function("push_frame_1thread", |b| {
+        b.iter_custom(|iters| {
+            let mut spent = Duration::ZERO;
+            for _ in 0..iters {
+                if next == FRAMES {
+                    vio = seq.vio();
+                    for k in 0..WARMUP {
+                        pool.install(|| seq.push(&mut vio, k));
+                    }
+                    next = WARMUP;
+                }
+                let start = Instant::now();
+                std::hint::black_box(pool.install(|| seq.push(&mut vio, next)));
+                spent += start.elapsed();
+                next += 1;
+            }
+            spent
+        })
+    });
+    group.finish();
+}
+
+criterion_group!(benches, vio_latency);
+criterion_main!(benches);
