@@ -268,6 +268,77 @@ pub fn orb_detect_and_compute(
     })
 }
 
+/// Orientation and rBRIEF descriptor at given level-0 pixels of `img`, for describing points
+/// tracked by another detector (the VIO's map): the intensity-centroid angle on the unblurred
+/// image and the 256 tests on OpenCV's 7×7 σ 2 smoothing, exactly as
+/// [`orb_detect_and_compute`] describes a level-0 keypoint (position rounded to the nearest
+/// pixel, ties to even; `params.patch_size` and `params.wta_k` apply, the detection fields do
+/// not). Entry `i` is `None` when point `i` is not finite or lies closer than
+/// [`orb_describe_margin`] to the image edge, where the rotated pattern would read the
+/// reflected border instead of the scene.
+///
+/// Errors: bad `params`, an empty image.
+pub fn orb_describe(
+    img: &GrayU8,
+    points: &[[f32; 2]],
+    params: &OrbParams,
+) -> Result<Vec<Option<Descriptor>>, FeatureError> {
+    params.validate()?;
+    if img.is_empty() {
+        return Err(FeatureError::EmptyImage {
+            what: "ORB describe",
+        });
+    }
+    let (w, h) = img.size();
+    let margin = orb_describe_margin(params) as f32;
+    let inside = |p: &[f32; 2]| {
+        p[0].is_finite()
+            && p[1].is_finite()
+            && p[0].round_ties_even() >= margin
+            && p[1].round_ties_even() >= margin
+            && p[0].round_ties_even() <= w as f32 - 1.0 - margin
+            && p[1].round_ties_even() <= h as f32 - 1.0 - margin
+    };
+    if !points.iter().any(inside) {
+        return Ok(vec![None; points.len()]);
+    }
+    let level = build_pyramid(img, None, &[1.0], &[(w, h)], 0, params.border())
+        .pop()
+        .expect("one level");
+    let view = level.view();
+    let umax = disc_row_extents(params.patch_size / 2);
+    let half = (params.patch_size / 2) as i32;
+    let angles: Vec<Option<(usize, usize, f32)>> = points
+        .iter()
+        .map(|p| {
+            inside(p).then(|| {
+                let (x, y) = (
+                    p[0].round_ties_even() as usize,
+                    p[1].round_ties_even() as usize,
+                );
+                (x, y, ic_angle(&view, x, y, half, &umax))
+            })
+        })
+        .collect();
+    let mut blurred = level.data.clone();
+    gaussian_blur_7x7_sigma2(&level, &mut blurred);
+    let smooth = ImageView {
+        data: &blurred,
+        ..level.view()
+    };
+    let pattern = descriptor_pattern(params.patch_size, params.wta_k);
+    Ok(angles
+        .into_iter()
+        .map(|a| a.map(|(x, y, angle)| describe(&smooth, x, y, angle, &pattern, params.wta_k)))
+        .collect())
+}
+
+/// Distance from the image edge (px) below which [`orb_describe`] gives no descriptor: the
+/// pattern's reach once rotated, `⌈(patch_size / 2)·√2⌉`, plus the blur's 3 px.
+pub fn orb_describe_margin(params: &OrbParams) -> usize {
+    ((params.patch_size / 2) as f64 * 2f64.sqrt()).ceil() as usize + 3
+}
+
 /// Keypoints (level-0 coordinates) and descriptors of one level.
 fn describe_level(
     l: usize,
@@ -675,6 +746,70 @@ mod tests {
         let mut r = CvRng(0x1234_5678);
         let first = r.next();
         assert_eq!(first as u64, (0x1234_5678u64 * 4_164_903_690) & 0xffff_ffff);
+    }
+
+    /// Seeded bright squares (5–12 px) on a dark ground: FAST corners everywhere.
+    fn blocks(w: usize, h: usize, seed: u64) -> GrayU8 {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        let mut img = GrayU8::filled(w, h, 30);
+        for _ in 0..w * h / 200 {
+            let s = rng.random_range(5..13);
+            let (x0, y0) = (rng.random_range(0..w - s), rng.random_range(0..h - s));
+            let v: u8 = rng.random_range(90..=250);
+            for y in y0..y0 + s {
+                for x in x0..x0 + s {
+                    img.set(x, y, v);
+                }
+            }
+        }
+        img
+    }
+
+    #[test]
+    fn describe_at_points_equals_detect_and_compute_on_level_0() {
+        let img = blocks(320, 240, 3);
+        let p = OrbParams {
+            n_levels: 1,
+            ..OrbParams::default()
+        };
+        let f = orb_detect_and_compute(&img, None, &p).unwrap();
+        println!("{} keypoints", f.keypoints.len());
+        let level0: Vec<usize> = (0..f.keypoints.len())
+            .filter(|&i| f.keypoints[i].octave == 0)
+            .collect();
+        let margin = orb_describe_margin(&p) as f32;
+        let pts: Vec<[f32; 2]> = level0
+            .iter()
+            .map(|&i| [f.keypoints[i].x, f.keypoints[i].y])
+            .collect();
+        let got = orb_describe(&img, &pts, &p).unwrap();
+        let mut compared = 0;
+        for (k, &i) in level0.iter().enumerate() {
+            let [x, y] = pts[k];
+            let inside = x >= margin && y >= margin && x <= 319.0 - margin && y <= 239.0 - margin;
+            assert_eq!(got[k].is_some(), inside, "point {k} at ({x}, {y})");
+            if let Some(d) = got[k] {
+                assert_eq!(d, f.descriptors[i], "point {k}");
+                compared += 1;
+            }
+        }
+        assert!(
+            compared >= 10,
+            "only {compared} level-0 keypoints inside the margin"
+        );
+        // Off-image, non-finite and empty input: no descriptor, no panic.
+        let odd = orb_describe(&img, &[[f32::NAN, 5.0], [-3.0, 50.0], [80.0, 1e9]], &p).unwrap();
+        assert_eq!(odd, vec![None, None, None]);
+        assert!(orb_describe(&img, &[], &p).unwrap().is_empty());
+        assert!(matches!(
+            orb_describe(&GrayU8::new(0, 0), &[[1.0, 1.0]], &p),
+            Err(FeatureError::EmptyImage { .. })
+        ));
+        assert!(matches!(
+            orb_describe(&img, &[[80.0, 60.0]], &OrbParams { wta_k: 7, ..p }),
+            Err(FeatureError::InvalidParams { .. })
+        ));
     }
 
     #[test]
