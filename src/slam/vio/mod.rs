@@ -68,6 +68,7 @@
 //! constants (the 1 cm for the noise-free orbit; the noisy ones just above the run).
 
 mod landmarks;
+pub mod relocalise;
 
 use std::collections::VecDeque;
 
@@ -84,10 +85,13 @@ use super::preintegration::{ImuBias, Preintegrated, PreintegrationParams};
 use super::smoother::{FixedLagSmoother, SmootherParams};
 use super::types::{FrameEstimate, FrameObservations};
 use crate::camera::Intrinsics;
+use crate::features::orb::{OrbParams, orb_describe};
 use crate::frames::{Cam, Pose, Target, Vector3};
 use crate::imgproc::GrayU8;
 use crate::imu::{ImuSample, NavState};
 use landmarks::{KeyframeObservation, Tracks, TriangulationGate, reprojection_error};
+pub use relocalise::RelocParams;
+use relocalise::{LandmarkMap, Query, relocalise};
 
 /// Two times closer than this are the same instant, s (IMU samples and frames share clocks).
 pub const TIME_EPS_S: f64 = 1e-9;
@@ -132,6 +136,9 @@ pub struct VioParams {
     /// IMU noise model and gravity. Default the paper's table at 10 Hz, zero gravity. Bias
     /// random-walk densities below [`MIN_BIAS_WALK_DENSITY`] are raised to it.
     pub preintegration: PreintegrationParams,
+    /// The landmark map and relocalisation against it ([`Vio::push_frame`] only: it needs the
+    /// image for descriptors). Defaults in [`RelocParams`].
+    pub relocalisation: RelocParams,
 }
 
 impl Default for VioParams {
@@ -149,6 +156,7 @@ impl Default for VioParams {
             lm: LmParams::default(),
             frontend: FrontendParams::default(),
             preintegration: PreintegrationParams::default(),
+            relocalisation: RelocParams::default(),
         }
     }
 }
@@ -179,6 +187,7 @@ impl VioParams {
             });
         }
         self.frontend.validate()?;
+        self.relocalisation.validate()?;
         self.preintegration.validate()
     }
 }
@@ -241,6 +250,13 @@ pub struct FrameStats {
     pub new_landmarks: usize,
     /// Observations rejected by the reprojection gate.
     pub rejected: usize,
+    /// A relocalisation against the map was tried on this keyframe.
+    pub reloc_attempted: bool,
+    /// It succeeded: the keyframe got the PnP pose as initial value and a pose prior.
+    pub relocalised: bool,
+    /// Descriptor matches and PnP inliers of the attempt (0 when none).
+    pub reloc_matches: usize,
+    pub reloc_inliers: usize,
 }
 
 /// The monocular VIO backend.
@@ -262,6 +278,12 @@ pub struct Vio {
     last_stats: FrameStats,
     /// Built by the first [`Vio::push_frame`] (for that image's size).
     frontend: Option<Frontend>,
+    /// Every described landmark of the run (`relocalise`).
+    map: LandmarkMap,
+    /// Consecutive IMU-only frames.
+    untracked_frames: usize,
+    /// Lost: relocalisation is tried on keyframes with vision, `Some(attempts made)`.
+    lost: Option<usize>,
 }
 
 fn pose_key(k: u64) -> PoseKey {
@@ -361,6 +383,9 @@ impl Vio {
             next_landmark: 0,
             last_stats: FrameStats::default(),
             frontend: None,
+            map: LandmarkMap::default(),
+            untracked_frames: 0,
+            lost: None,
         };
         vio.add_first_keyframe(&initial).map_err(graph_err(0))?;
         Ok(vio)
@@ -488,7 +513,17 @@ impl Vio {
         };
         let frontend = self.frontend.as_mut().expect("built above");
         let obs = frontend.process(t, image, mask, rotation)?;
-        self.push_observations(&obs)
+        self.push_observations_with(&obs, Some(image))
+    }
+
+    /// Points in the landmark map (see `relocalise`; only [`Vio::push_frame`] fills it).
+    pub fn map_len(&self) -> usize {
+        self.map.len()
+    }
+
+    /// Whether the VIO is lost (waiting to relocalise against the map).
+    pub fn is_lost(&self) -> bool {
+        self.lost.is_some()
     }
 
     /// The frontend's statistics of the last [`Vio::push_frame`] (`None` before the first).
@@ -542,10 +577,19 @@ impl Vio {
     }
 
     /// One frame's observations (after the IMU up to its time was pushed): the frame's
-    /// real-time estimate.
+    /// real-time estimate. Without the image there are no descriptors, so neither the map nor
+    /// relocalisation (that is [`Vio::push_frame`]).
     pub fn push_observations(
         &mut self,
         obs: &FrameObservations,
+    ) -> Result<FrameEstimate, SlamError> {
+        self.push_observations_with(obs, None)
+    }
+
+    fn push_observations_with(
+        &mut self,
+        obs: &FrameObservations,
+        image: Option<&GrayU8>,
     ) -> Result<FrameEstimate, SlamError> {
         let frame = obs.index;
         if !obs.t.is_finite() {
@@ -603,6 +647,10 @@ impl Vio {
             keyframe,
             ..FrameStats::default()
         };
+        let reloc = self.params.relocalisation.clone();
+        if reloc.enabled {
+            self.update_lost(obs, tracking_ok);
+        }
         if !keyframe {
             let state = self.predict()?;
             let n_landmarks = obs
@@ -654,6 +702,34 @@ impl Vio {
                 (bias_key(j).raw(), ts),
             ]);
             self.last.state = pred;
+            if let (Some(attempts), Some(image), true) = (self.lost, image, tracking_ok) {
+                let found = self.try_relocalise(obs, image, &pred.target_from_cam.isometry())?;
+                let mut stats = self.last_stats;
+                stats.reloc_attempted = true;
+                match found {
+                    Some(r) => {
+                        let noise = NoiseModel::from_covariance(
+                            &nalgebra::DMatrix::from_column_slice(6, 6, r.covariance.as_slice()),
+                        )
+                        .map_err(graph_err(frame))?;
+                        factors.push(Box::new(
+                            PriorFactor::new(pose_key(j), r.world_from_cam, noise)
+                                .map_err(graph_err(frame))?,
+                        ));
+                        values.insert(pose_key(j), r.world_from_cam);
+                        self.last.state.target_from_cam =
+                            Pose::<Target, Cam>::from_isometry_unchecked(r.world_from_cam);
+                        stats.relocalised = true;
+                        stats.reloc_matches = r.matches;
+                        stats.reloc_inliers = r.inliers.len();
+                        self.lost = None;
+                    }
+                    None => {
+                        self.lost = (attempts + 1 < reloc.max_attempts).then_some(attempts + 1);
+                    }
+                }
+                self.last_stats = stats;
+            }
             j
         };
 
@@ -689,6 +765,9 @@ impl Vio {
             has_frame: true,
         };
         self.pim.reset(self.last.bias)?;
+        if let (true, Some(image)) = (reloc.enabled, image) {
+            self.update_map(j, image, frame)?;
+        }
         self.prune();
         Ok(FrameEstimate {
             t: obs.t,
@@ -794,6 +873,104 @@ impl Vio {
         }
         self.last_stats = stats;
         Ok(seen)
+    }
+
+    /// Lost-state bookkeeping of one frame (see `relocalise`): lost after
+    /// `lost_after_frames` IMU-only frames, or on a tracked frame of new detections only.
+    fn update_lost(&mut self, obs: &FrameObservations, tracking_ok: bool) {
+        if self.map.is_empty() {
+            return;
+        }
+        if tracking_ok {
+            self.untracked_frames = 0;
+            if self.lost.is_none() && obs.observations.iter().all(|o| o.age <= 1) {
+                self.lost = Some(0);
+            }
+        } else {
+            self.untracked_frames += 1;
+            if self.lost.is_none()
+                && self.untracked_frames >= self.params.relocalisation.lost_after_frames
+            {
+                self.lost = Some(0);
+            }
+        }
+    }
+
+    /// Describes the frame's observations that are not landmarks in the window and
+    /// relocalises them against the map from `predicted` (`world_from_cam`).
+    fn try_relocalise(
+        &self,
+        obs: &FrameObservations,
+        image: &GrayU8,
+        predicted: &Isometry3<f64>,
+    ) -> Result<Option<relocalise::Relocalisation>, SlamError> {
+        let fresh: Vec<_> = obs
+            .observations
+            .iter()
+            .filter(|o| {
+                self.tracks
+                    .get(&o.track)
+                    .is_none_or(|t| t.landmark.is_none())
+            })
+            .collect();
+        let points: Vec<[f32; 2]> = fresh
+            .iter()
+            .map(|o| [o.px.x as f32, o.px.y as f32])
+            .collect();
+        let descriptors = orb_describe(image, &points, &OrbParams::default()).map_err(|e| {
+            SlamError::BadFrame {
+                frame: obs.index,
+                reason: format!("describing for relocalisation: {e}"),
+            }
+        })?;
+        let queries: Vec<Query> = fresh
+            .iter()
+            .zip(descriptors)
+            .filter_map(|(o, d)| {
+                d.map(|descriptor| Query {
+                    track: o.track,
+                    px: o.px,
+                    descriptor,
+                })
+            })
+            .collect();
+        relocalise(
+            &self.map,
+            &queries,
+            predicted,
+            &self.intrinsics,
+            &self.params.relocalisation,
+            obs.index,
+        )
+    }
+
+    /// After keyframe `j`'s update: every landmark in the smoother gets its new position in the
+    /// map; those observed in `j` are described at their pixel there; then the map is bounded.
+    fn update_map(&mut self, j: u64, image: &GrayU8, frame: usize) -> Result<(), SlamError> {
+        let est = self.smoother.estimate();
+        let mut seen: Vec<(u64, nalgebra::Vector3<f64>, [f32; 2])> = Vec::new();
+        for t in self.tracks.values() {
+            let Some(l) = t.landmark else { continue };
+            let Ok(p) = est.get(LandmarkKey::new(l)) else {
+                continue;
+            };
+            self.map.set_position(l, p);
+            if let Some(o) = t.observations.last().filter(|o| o.keyframe == j) {
+                seen.push((l, p, [o.px.x as f32, o.px.y as f32]));
+            }
+        }
+        let points: Vec<[f32; 2]> = seen.iter().map(|s| s.2).collect();
+        let descriptors = orb_describe(image, &points, &OrbParams::default()).map_err(|e| {
+            SlamError::BadFrame {
+                frame,
+                reason: format!("describing landmarks: {e}"),
+            }
+        })?;
+        for ((l, p, _), d) in seen.into_iter().zip(descriptors) {
+            self.map.observe(l, p, d, j);
+        }
+        self.map.prune(self.params.relocalisation.max_map_points);
+        Ok(())
     }
 
     /// Forgets observations of keyframes that left the window and landmarks the smoother
