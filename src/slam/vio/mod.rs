@@ -70,7 +70,7 @@
 mod landmarks;
 pub mod relocalise;
 
-use std::collections::VecDeque;
+use std::collections::{BTreeSet, VecDeque};
 
 use nalgebra::{Isometry3, Vector2};
 
@@ -83,7 +83,7 @@ use super::graph::{
 };
 use super::preintegration::{ImuBias, Preintegrated, PreintegrationParams};
 use super::smoother::{FixedLagSmoother, SmootherParams};
-use super::types::{FrameEstimate, FrameObservations};
+use super::types::{FrameEstimate, FrameObservations, TrackId};
 use crate::camera::Intrinsics;
 use crate::features::orb::{OrbParams, orb_describe};
 use crate::frames::{Cam, Pose, Target, Vector3};
@@ -674,6 +674,8 @@ impl Vio {
         let mut factors: Vec<Box<dyn Factor>> = Vec::new();
         let mut values = Values::new();
         let mut stamps: Vec<(RawKey, f64)> = Vec::new();
+        // Tracks bound to map points by a relocalisation on this keyframe.
+        let mut bound: BTreeSet<TrackId> = BTreeSet::new();
         let j = if attach_to_first {
             self.last.index
         } else {
@@ -723,6 +725,19 @@ impl Vio {
                         stats.reloc_matches = r.matches;
                         stats.reloc_inliers = r.inliers.len();
                         self.lost = None;
+                        if reloc.bind_matches {
+                            let n = self.bind_to_map(
+                                obs,
+                                j,
+                                &r.inliers,
+                                &mut factors,
+                                &mut values,
+                                &mut stamps,
+                            )?;
+                            stats.new_landmarks += n;
+                            stats.factors += n;
+                            bound.extend(r.inliers.iter().map(|&(t, _)| t));
+                        }
                     }
                     None => {
                         self.lost = (attempts + 1 < reloc.max_attempts).then_some(attempts + 1);
@@ -733,13 +748,14 @@ impl Vio {
             j
         };
 
-        let mut n_landmarks = 0;
+        let mut n_landmarks = bound.len();
         if tracking_ok {
             let world_from_cam_j = self.last.state.target_from_cam.isometry();
-            n_landmarks = self.vision_factors(
+            n_landmarks += self.vision_factors(
                 obs,
                 j,
                 &world_from_cam_j,
+                &bound,
                 &mut factors,
                 &mut values,
                 &mut stamps,
@@ -785,6 +801,7 @@ impl Vio {
         obs: &FrameObservations,
         j: u64,
         world_from_cam_j: &Isometry3<f64>,
+        bound: &BTreeSet<TrackId>,
         factors: &mut Vec<Box<dyn Factor>>,
         values: &mut Values,
         stamps: &mut Vec<(RawKey, f64)>,
@@ -831,6 +848,9 @@ impl Vio {
             }
         };
         for o in sorted {
+            if bound.contains(&o.track) {
+                continue;
+            }
             let track = self.tracks.entry(o.track).or_default();
             let kobs = KeyframeObservation {
                 keyframe: j,
@@ -873,6 +893,61 @@ impl Vio {
         }
         self.last_stats = stats;
         Ok(seen)
+    }
+
+    /// Binds the relocalisation's inlier tracks (track, map landmark) to new landmarks at the
+    /// map positions, each with a prior of σ [`RelocParams::map_point_sigma_m`] and the
+    /// projection factor of its observation in keyframe `j`. The map point is handed over to
+    /// the new landmark (removed under its old index). Returns the landmarks created.
+    fn bind_to_map(
+        &mut self,
+        obs: &FrameObservations,
+        j: u64,
+        inliers: &[(TrackId, u64)],
+        factors: &mut Vec<Box<dyn Factor>>,
+        values: &mut Values,
+        stamps: &mut Vec<(RawKey, f64)>,
+    ) -> Result<usize, SlamError> {
+        let frame = obs.index;
+        let pixel = NoiseModel::isotropic(2, self.params.pixel_sigma_px)
+            .and_then(|n| {
+                n.with_robust(RobustLoss::Huber {
+                    k: self.params.huber_k,
+                })
+            })
+            .map_err(graph_err(frame))?;
+        let prior = NoiseModel::isotropic(3, self.params.relocalisation.map_point_sigma_m)
+            .map_err(graph_err(frame))?;
+        let mut n = 0;
+        for &(track_id, old) in inliers {
+            let Some(o) = obs.observations.iter().find(|o| o.track == track_id) else {
+                continue;
+            };
+            let Some(point) = self.map.remove(old) else {
+                continue;
+            };
+            let l = self.next_landmark;
+            self.next_landmark += 1;
+            let key = LandmarkKey::new(l);
+            values.insert(key, point.position);
+            stamps.push((key.raw(), j as f64));
+            factors.push(Box::new(
+                PriorFactor::new(key, point.position, prior.clone()).map_err(graph_err(frame))?,
+            ));
+            factors.push(Box::new(
+                ProjectionFactor::new(pose_key(j), key, o.px, self.calib, None, pixel.clone())
+                    .map_err(graph_err(frame))?,
+            ));
+            self.map.insert(l, point);
+            let track = self.tracks.entry(track_id).or_default();
+            track.observations.push(KeyframeObservation {
+                keyframe: j,
+                px: o.px,
+            });
+            track.landmark = Some(l);
+            n += 1;
+        }
+        Ok(n)
     }
 
     /// Lost-state bookkeeping of one frame (see `relocalise`): lost after

@@ -86,6 +86,13 @@ pub struct RelocParams {
     pub min_sigma_position_m: f64,
     /// Seed of the RANSAC samples (mixed with the frame index).
     pub seed: u64,
+    /// Bind the PnP inlier tracks to their map points: each becomes a landmark at the map
+    /// position with a prior of σ `map_point_sigma_m`, so the frames after the relocalisation
+    /// keep seeing the old map instead of landmarks triangulated afresh. Default true.
+    pub bind_matches: bool,
+    /// σ of a bound landmark's prior, m. Default 0.02 (the map is as good as the poses it was
+    /// triangulated from: 2.3 cm off at the end of the tracked stretch of `tests/vio_reloc.rs`).
+    pub map_point_sigma_m: f64,
 }
 
 impl Default for RelocParams {
@@ -105,6 +112,8 @@ impl Default for RelocParams {
             min_sigma_rotation_rad: 1e-3,
             min_sigma_position_m: 0.01,
             seed: 0,
+            bind_matches: true,
+            map_point_sigma_m: 0.02,
         }
     }
 }
@@ -166,6 +175,7 @@ impl RelocParams {
                 "relocalisation.min_sigma_position_m",
                 self.min_sigma_position_m,
             ),
+            ("relocalisation.map_point_sigma_m", self.map_point_sigma_m),
         ] {
             if !(v.is_finite() && v > 0.0) {
                 return bad(field, format!("must be finite and > 0, got {v}"));
@@ -234,6 +244,16 @@ impl LandmarkMap {
             }
             (None, None) => {}
         }
+    }
+
+    /// Removes a point (handed over to another landmark index).
+    pub fn remove(&mut self, landmark: u64) -> Option<MapPoint> {
+        self.points.remove(&landmark)
+    }
+
+    /// Inserts (or replaces) a point.
+    pub fn insert(&mut self, landmark: u64, point: MapPoint) {
+        self.points.insert(landmark, point);
     }
 
     /// A new estimate of a landmark still in the smoother (ignored when not in the map).
