@@ -83,8 +83,10 @@ pub struct VioArgs {
     true_imu: bool,
 }
 
-/// Columns of `estimate.csv`.
-pub const ESTIMATE_HEADER: &str = "frame,t,x,y,z,qx,qy,qz,qw,tracking_ok,n_inliers,n_landmarks,position_error_m,rotation_error_deg";
+/// Columns of `estimate.csv`; `reloc_inliers` is the PnP inlier count of a relocalisation
+/// against the map on that frame (0: none; always 0 on the synthetic modality, which has no
+/// images to describe).
+pub const ESTIMATE_HEADER: &str = "frame,t,x,y,z,qx,qy,qz,qw,tracking_ok,n_inliers,n_landmarks,position_error_m,rotation_error_deg,reloc_inliers";
 
 pub fn run_vio(args: VioArgs) -> Result<(), Failure> {
     let scenario = Scenario::resolve(&args.scenario).map_err(input_error)?;
@@ -118,7 +120,7 @@ pub fn run_vio(args: VioArgs) -> Result<(), Failure> {
         .with_context(|| args.scenario.clone())
         .map_err(input_error)?;
     let started = std::time::Instant::now();
-    let estimates = match args.modality {
+    let (estimates, reloc) = match args.modality {
         Modality::Synthetic => run_synthetic(&args, &scenario, &truth, params, frames.clone())?,
         m => run_images(&args, m, &scenario, &truth, params, frames.clone())?,
     };
@@ -128,6 +130,7 @@ pub fn run_vio(args: VioArgs) -> Result<(), Failure> {
         &scenario,
         &truth,
         &estimates,
+        &reloc,
         frames.start,
         args.modality,
         seconds,
@@ -187,7 +190,7 @@ fn run_synthetic(
     truth: &TruthSeries,
     params: VioParams,
     frames: std::ops::Range<usize>,
-) -> Result<Vec<FrameEstimate>, Failure> {
+) -> Result<(Vec<FrameEstimate>, Vec<usize>), Failure> {
     let scene = SyntheticScene::new(
         SyntheticParams {
             pixel_noise_px: args.pixel_noise,
@@ -231,7 +234,9 @@ fn run_synthetic(
         bar.inc(1);
     }
     bar.finish_and_clear();
-    Ok(out)
+    // Observations carry no image: no descriptors, no relocalisation.
+    let reloc = vec![0; out.len()];
+    Ok((out, reloc))
 }
 
 /// Mask and CLAHE of one frame (the paper's preprocessing, `fusion::pipeline`'s parameters).
@@ -290,7 +295,7 @@ fn run_images(
     truth: &TruthSeries,
     params: VioParams,
     frames: std::ops::Range<usize>,
-) -> Result<Vec<FrameEstimate>, Failure> {
+) -> Result<(Vec<FrameEstimate>, Vec<usize>), Failure> {
     let bands = match modality {
         Modality::Vis => Bands::Vis,
         Modality::Tir => Bands::Tir,
@@ -320,6 +325,7 @@ fn run_images(
         format!("VIO on {} ({})", scenario.name, modality.name()),
     );
     let mut out = Vec::with_capacity(frames.len());
+    let mut reloc = Vec::with_capacity(frames.len());
     for k in frames {
         let (vis, tir) = match (&renderer, &args.images) {
             (Some(r), _) => {
@@ -356,10 +362,11 @@ fn run_images(
             .push_frame(truth.frames[k].t, &img, Some(&mask), samples)
             .with_context(|| format!("frame {k}"))?;
         out.push(est);
+        reloc.push(vio.last_stats().reloc_inliers);
         bar.inc(1);
     }
     bar.finish_and_clear();
-    Ok(out)
+    Ok((out, reloc))
 }
 
 /// The scenario's IMU as measured (its noise table and seed), or the truth's.
@@ -393,6 +400,7 @@ fn write_outputs(
     scenario: &Scenario,
     truth: &TruthSeries,
     estimates: &[FrameEstimate],
+    reloc_inliers: &[usize],
     first: usize,
     modality: Modality,
     seconds: f64,
@@ -420,7 +428,7 @@ fn write_outputs(
             errs.push((dp, dr));
             writeln!(
                 w,
-                "{k},{:.6},{:.9},{:.9},{:.9},{:.12},{:.12},{:.12},{:.12},{},{},{},{dp:.9},{dr:.9}",
+                "{k},{:.6},{:.9},{:.9},{:.9},{:.12},{:.12},{:.12},{:.12},{},{},{},{dp:.9},{dr:.9},{}",
                 e.t,
                 p.x,
                 p.y,
@@ -431,7 +439,8 @@ fn write_outputs(
                 s * q.w,
                 u8::from(e.tracking_ok),
                 e.n_inliers,
-                e.n_landmarks
+                e.n_landmarks,
+                reloc_inliers.get(i).copied().unwrap_or(0)
             )?;
         }
         Ok(())
@@ -444,6 +453,7 @@ fn write_outputs(
         "tracking_ok_fraction": estimates.iter().filter(|e| e.tracking_ok).count() as f64 / n,
         "mean_inliers": estimates.iter().map(|e| e.n_inliers).sum::<usize>() as f64 / n,
         "mean_landmarks": estimates.iter().map(|e| e.n_landmarks).sum::<usize>() as f64 / n,
+        "relocalisations": reloc_inliers.iter().filter(|&&r| r > 0).count(),
         "position_error_m": {
             "mean": errs.iter().map(|e| e.0).sum::<f64>() / n,
             "max": errs.iter().map(|e| e.0).fold(0.0, f64::max),

@@ -46,7 +46,7 @@ fn synthetic_run_writes_tum_csv_and_summary() {
 }
 
 fn vistir_cli_header() -> &'static str {
-    "frame,t,x,y,z,qx,qy,qz,qw,tracking_ok,n_inliers,n_landmarks,position_error_m,rotation_error_deg"
+    "frame,t,x,y,z,qx,qy,qz,qw,tracking_ok,n_inliers,n_landmarks,position_error_m,rotation_error_deg,reloc_inliers"
 }
 
 #[test]

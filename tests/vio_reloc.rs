@@ -156,7 +156,18 @@ struct Run {
 }
 
 fn run(relocalisation: bool) -> Run {
+    run_with(relocalisation, BLANK, 7)
+}
+
+/// The run with frames `blank` blank and the texture of seed `seed_after` after them (7 is the
+/// texture before).
+fn run_with(relocalisation: bool, blank_frames: std::ops::Range<usize>, seed_after: u64) -> Run {
     let base = mondrian(7);
+    let after = if seed_after == 7 {
+        base.clone()
+    } else {
+        mondrian(seed_after)
+    };
     let noise = ImuNoiseParams {
         accel_noise_density_m_s2_per_sqrt_hz: ACCEL_NOISE_DENSITY,
         gyro_noise_density_rad_s_per_sqrt_hz: GYRO_NOISE_DENSITY,
@@ -196,8 +207,10 @@ fn run(relocalisation: bool) -> Run {
     };
     for k in 0..FRAMES {
         let t = k as f64 * FRAME_PERIOD_S;
-        let img = if BLANK.contains(&k) {
+        let img = if blank_frames.contains(&k) {
             blank.clone()
+        } else if k >= blank_frames.end {
+            view(&after, t)
         } else {
             view(&base, t)
         };
@@ -275,4 +288,56 @@ fn relocalisation_removes_the_drift_of_a_blank_stretch() {
     assert!(after < RELOC_MAX_ERROR_M, "{after} m");
     assert!(without_after > NO_RELOC_MIN_ERROR_M, "{without_after} m");
     assert!(without.stats.iter().all(|s| !s.reloc_attempted));
+}
+
+/// A scene the map has never seen after the blank (another texture): every attempt fails
+/// (no matches or no PnP consensus), the VIO gives up after `max_attempts` and carries on
+/// with new landmarks; blank frames before any map exists start nothing. Neither panics.
+#[test]
+fn failed_or_impossible_relocalisation_is_just_not_relocalised() {
+    let other = run_with(true, BLANK, 99);
+    let attempts = other.stats.iter().filter(|s| s.reloc_attempted).count();
+    println!(
+        "unseen scene: {attempts} attempts, matches {:?}",
+        other
+            .stats
+            .iter()
+            .filter(|s| s.reloc_attempted)
+            .map(|s| (s.reloc_matches, s.reloc_inliers))
+            .collect::<Vec<_>>()
+    );
+    assert!(other.stats.iter().all(|s| !s.relocalised));
+    assert_eq!(attempts, RelocParams::default().max_attempts);
+    assert!(other.estimates[BLANK.end..].iter().all(|e| e.tracking_ok));
+    // Blank from the first frame on: the map is empty, nothing is attempted.
+    let early = run_with(true, 0..3, 7);
+    assert!(early.stats.iter().all(|s| !s.reloc_attempted));
+    assert!(early.estimates[3..].iter().all(|e| e.tracking_ok));
+}
+
+#[test]
+fn bad_relocalisation_parameters_name_their_field() {
+    let params = VioParams {
+        relocalisation: RelocParams {
+            min_inliers: 2,
+            ..RelocParams::default()
+        },
+        ..VioParams::default()
+    };
+    let initial = VioInitial {
+        t: 0.0,
+        state: NavState {
+            target_from_cam: truth_pose(0.0),
+            velocity: Vector3::zeros(),
+        },
+        bias: ImuBias::zero(),
+        sigmas: InitialSigmas::default(),
+    };
+    match Vio::new(params, intrinsics(), initial) {
+        Err(vistir::slam::SlamError::InvalidParams { field, .. }) => {
+            assert_eq!(field, "relocalisation.min_inliers")
+        }
+        Err(e) => panic!("{e}"),
+        Ok(_) => panic!("accepted"),
+    }
 }

@@ -40,7 +40,8 @@
 //! * **Landmark dropping**: a landmark that leaves the window is marginalised by the smoother
 //!   with the poses that saw it (its information stays in the linear prior). If its track is
 //!   seen again later it becomes a new landmark (a new variable; track ids are never reused by
-//!   the frontend, only the synthetic scene does so).
+//!   the frontend, only the synthetic scene does so). Its position and descriptor stay in the
+//!   map for relocalisation (below).
 //! * **Landmark distance**: Kimera's default 10 m would reject every landmark at the
 //!   scenarios' 15 m range (the paper says it re-tuned Kimera without listing values);
 //!   [`VioParams::max_landmark_distance_m`] defaults to 100 m, twice the farthest scenario.
@@ -49,11 +50,27 @@
 //!   prior sigmas of [`InitialSigmas`].
 //! * **Bias random walk**: floored at [`MIN_BIAS_WALK_DENSITY`] (the paper's table has no
 //!   accelerometer random walk, which would make the combined factor singular).
-//! * **Not done**: relocalisation against the map after a blank stretch (descriptor matching +
-//!   PnP). A track the frontend loses is gone; after a blank stretch shorter than the lag the
-//!   synthetic scene's re-observed landmarks are still in the window and re-anchor the pose at
-//!   once (`tests/vio_synthetic.rs`), but the image frontend gives new track ids, so a rendered
-//!   run starts new landmarks from the IMU-propagated pose.
+//! * **Map and relocalisation** ([`relocalise`], [`VioParams::relocalisation`], on
+//!   [`Vio::push_frame`] only: descriptors need the image). Every landmark is also kept in a
+//!   map (latest position, rBRIEF descriptor at its pixel in the latest keyframe that saw it),
+//!   which outlives the smoother's window; at most `max_map_points`, the least recently seen
+//!   dropped first. The VIO is *lost* after `lost_after_frames` (1) IMU-only frames, or on a
+//!   tracked frame whose observations are all new detections. On each later keyframe with
+//!   vision (at most `max_attempts` = 5) the observations that are not landmarks are described,
+//!   matched against the map points in the IMU-predicted view (grown by half the image per
+//!   side; cross-check, ratio 0.8, ≤ 64 bits) and P3P RANSAC runs on the matches (3 px,
+//!   ≥ 15 inliers). On success the keyframe's pose starts at the PnP pose with a prior of the
+//!   fit's covariance (σ 3 px, floors 1 mrad / 1 cm), and each inlier track becomes a landmark
+//!   at its map point with a 2 cm prior (`bind_matches`), so the following frames keep
+//!   observing the old map; [`FrameStats`] reports `relocalised` and the inlier count (the
+//!   `reloc_inliers` column of `vistir vio`'s CSV). A failed attempt is just "not
+//!   relocalised": the new tracks are triangulated from the IMU-propagated pose as before.
+//!   The pose prior and the bound landmarks' priors use the same matches, so that keyframe's
+//!   map evidence counts twice (a deliberate bias towards the map, which after a long blank is
+//!   far better than the IMU). Measured (`tests/vio_reloc.rs`, 320×240 warped texture, 40 s
+//!   blank with an accelerometer-bias change): IMU-only drift 0.69 m at the last blank frame
+//!   and 1.12 m at the first frame back; relocalised on it with 47 of 49 matches, error
+//!   3.6 cm, ≤ 4.8 cm over the 5 frames after (without relocalisation ≥ 0.65 m).
 //!
 //! # Measured (`tests/vio_synthetic.rs`, 15m-range truth, VIS intrinsics, 400 box landmarks)
 //!
