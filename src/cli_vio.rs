@@ -88,6 +88,13 @@ pub struct VioArgs {
 /// images to describe).
 pub const ESTIMATE_HEADER: &str = "frame,t,x,y,z,qx,qy,qz,qw,tracking_ok,n_inliers,n_landmarks,position_error_m,rotation_error_deg,reloc_inliers";
 
+/// What a run produced, per frame.
+struct RunOutput {
+    estimates: Vec<FrameEstimate>,
+    /// PnP inliers of a relocalisation on the frame (0: none).
+    reloc_inliers: Vec<usize>,
+}
+
 pub fn run_vio(args: VioArgs) -> Result<(), Failure> {
     let scenario = Scenario::resolve(&args.scenario).map_err(input_error)?;
     let frames = match &args.frames {
@@ -120,7 +127,7 @@ pub fn run_vio(args: VioArgs) -> Result<(), Failure> {
         .with_context(|| args.scenario.clone())
         .map_err(input_error)?;
     let started = std::time::Instant::now();
-    let (estimates, reloc) = match args.modality {
+    let run = match args.modality {
         Modality::Synthetic => run_synthetic(&args, &scenario, &truth, params, frames.clone())?,
         m => run_images(&args, m, &scenario, &truth, params, frames.clone())?,
     };
@@ -129,13 +136,13 @@ pub fn run_vio(args: VioArgs) -> Result<(), Failure> {
         &staged,
         &scenario,
         &truth,
-        &estimates,
-        &reloc,
+        &run,
         frames.start,
         args.modality,
         seconds,
     )?;
     let dest = staged.commit()?;
+    let estimates = &run.estimates;
     let ok = estimates.iter().filter(|e| e.tracking_ok).count();
     eprintln!(
         "wrote {} ({} frames, tracking {ok}/{}, {:.2} frames/s)",
@@ -190,7 +197,7 @@ fn run_synthetic(
     truth: &TruthSeries,
     params: VioParams,
     frames: std::ops::Range<usize>,
-) -> Result<(Vec<FrameEstimate>, Vec<usize>), Failure> {
+) -> Result<RunOutput, Failure> {
     let scene = SyntheticScene::new(
         SyntheticParams {
             pixel_noise_px: args.pixel_noise,
@@ -235,8 +242,11 @@ fn run_synthetic(
     }
     bar.finish_and_clear();
     // Observations carry no image: no descriptors, no relocalisation.
-    let reloc = vec![0; out.len()];
-    Ok((out, reloc))
+    let reloc_inliers = vec![0; out.len()];
+    Ok(RunOutput {
+        estimates: out,
+        reloc_inliers,
+    })
 }
 
 /// Mask and CLAHE of one frame (the paper's preprocessing, `fusion::pipeline`'s parameters).
@@ -295,7 +305,7 @@ fn run_images(
     truth: &TruthSeries,
     params: VioParams,
     frames: std::ops::Range<usize>,
-) -> Result<(Vec<FrameEstimate>, Vec<usize>), Failure> {
+) -> Result<RunOutput, Failure> {
     let bands = match modality {
         Modality::Vis => Bands::Vis,
         Modality::Tir => Bands::Tir,
@@ -366,7 +376,10 @@ fn run_images(
         bar.inc(1);
     }
     bar.finish_and_clear();
-    Ok((out, reloc))
+    Ok(RunOutput {
+        estimates: out,
+        reloc_inliers: reloc,
+    })
 }
 
 /// The scenario's IMU as measured (its noise table and seed), or the truth's.
@@ -399,12 +412,12 @@ fn write_outputs(
     dir: &StagedDir,
     scenario: &Scenario,
     truth: &TruthSeries,
-    estimates: &[FrameEstimate],
-    reloc_inliers: &[usize],
+    run: &RunOutput,
     first: usize,
     modality: Modality,
     seconds: f64,
 ) -> anyhow::Result<()> {
+    let (estimates, reloc_inliers) = (&run.estimates, &run.reloc_inliers);
     write_file(&dir.join("estimate.tum"), |w| {
         tum::write_tum(w, estimates.iter().map(|e| (e.t, e.target_from_cam)))
     })?;

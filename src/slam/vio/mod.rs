@@ -87,7 +87,7 @@
 mod landmarks;
 pub mod relocalise;
 
-use std::collections::{BTreeSet, VecDeque};
+use std::collections::VecDeque;
 
 use nalgebra::{Isometry3, Vector2};
 
@@ -692,7 +692,7 @@ impl Vio {
         let mut values = Values::new();
         let mut stamps: Vec<(RawKey, f64)> = Vec::new();
         // Tracks bound to map points by a relocalisation on this keyframe.
-        let mut bound: BTreeSet<TrackId> = BTreeSet::new();
+        let mut bound = 0;
         let j = if attach_to_first {
             self.last.index
         } else {
@@ -722,9 +722,11 @@ impl Vio {
             ]);
             self.last.state = pred;
             if let (Some(attempts), Some(image), true) = (self.lost, image, tracking_ok) {
-                let found = self.try_relocalise(obs, image, &pred.target_from_cam.isometry())?;
+                let (found, matches) =
+                    self.try_relocalise(obs, image, &pred.target_from_cam.isometry())?;
                 let mut stats = self.last_stats;
                 stats.reloc_attempted = true;
+                stats.reloc_matches = matches;
                 match found {
                     Some(r) => {
                         let noise = NoiseModel::from_covariance(
@@ -739,7 +741,6 @@ impl Vio {
                         self.last.state.target_from_cam =
                             Pose::<Target, Cam>::from_isometry_unchecked(r.world_from_cam);
                         stats.relocalised = true;
-                        stats.reloc_matches = r.matches;
                         stats.reloc_inliers = r.inliers.len();
                         self.lost = None;
                         if reloc.bind_matches {
@@ -753,7 +754,7 @@ impl Vio {
                             )?;
                             stats.new_landmarks += n;
                             stats.factors += n;
-                            bound.extend(r.inliers.iter().map(|&(t, _)| t));
+                            bound = n;
                         }
                     }
                     None => {
@@ -765,14 +766,13 @@ impl Vio {
             j
         };
 
-        let mut n_landmarks = bound.len();
+        let mut n_landmarks = bound;
         if tracking_ok {
             let world_from_cam_j = self.last.state.target_from_cam.isometry();
             n_landmarks += self.vision_factors(
                 obs,
                 j,
                 &world_from_cam_j,
-                &bound,
                 &mut factors,
                 &mut values,
                 &mut stamps,
@@ -818,7 +818,6 @@ impl Vio {
         obs: &FrameObservations,
         j: u64,
         world_from_cam_j: &Isometry3<f64>,
-        bound: &BTreeSet<TrackId>,
         factors: &mut Vec<Box<dyn Factor>>,
         values: &mut Values,
         stamps: &mut Vec<(RawKey, f64)>,
@@ -865,10 +864,11 @@ impl Vio {
             }
         };
         for o in sorted {
-            if bound.contains(&o.track) {
+            let track = self.tracks.entry(o.track).or_default();
+            // Already observed in `j`: bound to the map by this keyframe's relocalisation.
+            if track.observations.last().is_some_and(|ko| ko.keyframe == j) {
                 continue;
             }
-            let track = self.tracks.entry(o.track).or_default();
             let kobs = KeyframeObservation {
                 keyframe: j,
                 px: o.px,
@@ -995,7 +995,7 @@ impl Vio {
         obs: &FrameObservations,
         image: &GrayU8,
         predicted: &Isometry3<f64>,
-    ) -> Result<Option<relocalise::Relocalisation>, SlamError> {
+    ) -> Result<(Option<relocalise::Relocalisation>, usize), SlamError> {
         let fresh: Vec<_> = obs
             .observations
             .iter()

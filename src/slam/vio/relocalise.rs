@@ -25,7 +25,7 @@
 //!   diagonal (the map points carry their own error, which the fit does not see).
 //!
 //! A failed relocalisation (empty map, too few candidates or matches, no PnP model, a singular
-//! fit) is `Ok(None)`, not an error.
+//! fit) is `None`, not an error.
 
 use std::collections::BTreeMap;
 
@@ -327,7 +327,9 @@ pub(crate) struct Relocalisation {
 }
 
 /// Relocalises the queries against `map` (see the module doc); `predicted` is the IMU's
-/// `world_from_cam`. `Ok(None)` when it does not succeed; `Err` only for bad parameters.
+/// `world_from_cam`. Returns the relocalisation (`None` when it does not succeed) and the
+/// number of descriptor matches PnP ran on (0 when it stopped before); `Err` only for bad
+/// parameters.
 pub(crate) fn relocalise(
     map: &LandmarkMap,
     queries: &[Query],
@@ -335,7 +337,7 @@ pub(crate) fn relocalise(
     k: &Intrinsics,
     params: &RelocParams,
     frame: usize,
-) -> Result<Option<Relocalisation>, SlamError> {
+) -> Result<(Option<Relocalisation>, usize), SlamError> {
     params.validate()?;
     let bad = |e: String| SlamError::InvalidParams {
         field: "relocalisation",
@@ -343,7 +345,7 @@ pub(crate) fn relocalise(
     };
     let candidates = map.candidates(predicted, k, params.view_margin);
     if candidates.len() < params.min_inliers || queries.len() < params.min_inliers {
-        return Ok(None);
+        return Ok((None, 0));
     }
     let query_desc: Vec<Descriptor> = queries.iter().map(|q| q.descriptor).collect();
     let train_desc: Vec<Descriptor> = candidates.iter().map(|(_, p)| p.descriptor).collect();
@@ -357,8 +359,9 @@ pub(crate) fn relocalise(
         },
     )
     .map_err(|e| bad(e.to_string()))?;
-    if matches.len() < params.min_inliers {
-        return Ok(None);
+    let n = matches.len();
+    if n < params.min_inliers {
+        return Ok((None, n));
     }
     let world: Vec<Vector3<f64>> = matches
         .iter()
@@ -385,7 +388,7 @@ pub(crate) fn relocalise(
             GeometryError::NoModel { .. }
             | GeometryError::TooFewPoints { .. }
             | GeometryError::Degenerate { .. },
-        ) => return Ok(None),
+        ) => return Ok((None, n)),
         Err(e) => return Err(bad(e.to_string())),
     };
     let cam_from_world = fit.model;
@@ -396,9 +399,9 @@ pub(crate) fn relocalise(
     );
     let inlier_points: Vec<Vector3<f64>> = fit.inliers.iter().map(|&i| world[i]).collect();
     let Some(covariance) = fit_covariance(&world_from_cam, &inlier_points, k, params) else {
-        return Ok(None);
+        return Ok((None, n));
     };
-    Ok(Some(Relocalisation {
+    let found = Relocalisation {
         world_from_cam,
         covariance,
         matches: matches.len(),
@@ -410,7 +413,8 @@ pub(crate) fn relocalise(
                 (queries[m.query].track, candidates[m.train].0)
             })
             .collect(),
-    }))
+    };
+    Ok((Some(found), n))
 }
 
 /// σ² (JᵀJ)⁻¹ of the pixel reprojections of `points` at `world_from_cam` in the pose's tangent
@@ -466,6 +470,17 @@ mod tests {
     use super::*;
     use rand::{Rng, SeedableRng};
     use rand_chacha::ChaCha8Rng;
+
+    fn reloc_only(
+        map: &LandmarkMap,
+        queries: &[Query],
+        predicted: &Isometry3<f64>,
+        k: &Intrinsics,
+        params: &RelocParams,
+        frame: usize,
+    ) -> Result<Option<Relocalisation>, SlamError> {
+        relocalise(map, queries, predicted, k, params, frame).map(|r| r.0)
+    }
 
     fn k() -> Intrinsics {
         Intrinsics {
@@ -542,7 +557,7 @@ mod tests {
             UnitQuaternion::from_euler_angles(0.02, -0.03, 0.01),
         );
         let p = RelocParams::default();
-        let r = relocalise(&map, &queries, &predicted, &k(), &p, 7)
+        let r = reloc_only(&map, &queries, &predicted, &k(), &p, 7)
             .unwrap()
             .expect("relocalised");
         let dp = (r.world_from_cam.translation.vector - truth.translation.vector).norm();
@@ -607,11 +622,11 @@ mod tests {
         let k = k();
         // Empty map, no queries.
         let empty = LandmarkMap::default();
-        assert_eq!(relocalise(&empty, &queries, &truth, &k, &p, 0), Ok(None));
-        assert_eq!(relocalise(&map, &[], &truth, &k, &p, 0), Ok(None));
+        assert_eq!(reloc_only(&empty, &queries, &truth, &k, &p, 0), Ok(None));
+        assert_eq!(reloc_only(&map, &[], &truth, &k, &p, 0), Ok(None));
         // Too few queries.
         assert_eq!(
-            relocalise(&map, &queries[..10], &truth, &k, &p, 0),
+            reloc_only(&map, &queries[..10], &truth, &k, &p, 0),
             Ok(None)
         );
         // Descriptors that match nothing.
@@ -623,13 +638,13 @@ mod tests {
                 ..*q
             })
             .collect();
-        assert_eq!(relocalise(&map, &unrelated, &truth, &k, &p, 0), Ok(None));
+        assert_eq!(reloc_only(&map, &unrelated, &truth, &k, &p, 0), Ok(None));
         // Right descriptors at scrambled pixels: matches, but no PnP consensus.
         let mut scrambled = queries.clone();
         for q in scrambled.iter_mut() {
             q.px = Vector2::new(rng.random_range(0.0..320.0), rng.random_range(0.0..240.0));
         }
-        assert_eq!(relocalise(&map, &scrambled, &truth, &k, &p, 0), Ok(None));
+        assert_eq!(reloc_only(&map, &scrambled, &truth, &k, &p, 0), Ok(None));
         // Every map point on one line through the camera: degenerate, not relocalised.
         let mut line = LandmarkMap::default();
         let mut line_q = Vec::new();
@@ -647,20 +662,20 @@ mod tests {
                 descriptor: d,
             });
         }
-        assert_eq!(relocalise(&line, &line_q, &truth, &k, &p, 0), Ok(None));
+        assert_eq!(reloc_only(&line, &line_q, &truth, &k, &p, 0), Ok(None));
         // The map is behind the predicted camera: no candidates.
         let behind = Isometry3::from_parts(
             Translation3::new(0.0, 0.0, 20.0),
             UnitQuaternion::identity(),
         );
-        assert_eq!(relocalise(&map, &queries, &behind, &k, &p, 0), Ok(None));
+        assert_eq!(reloc_only(&map, &queries, &behind, &k, &p, 0), Ok(None));
         // Bad parameters are an error naming the field.
         let bad = RelocParams {
             ratio: 1.5,
             ..p.clone()
         };
         assert!(matches!(
-            relocalise(&map, &queries, &truth, &k, &bad, 0),
+            reloc_only(&map, &queries, &truth, &k, &bad, 0),
             Err(SlamError::InvalidParams {
                 field: "relocalisation.ratio",
                 ..
