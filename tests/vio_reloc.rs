@@ -2,10 +2,12 @@
 //! images: a seeded "Mondrian" texture plane 5 m ahead, seen by a 320×240 pinhole camera
 //! (f = 400 px) translating at 1 cm/s, frames every 10 s (each a keyframe, as in the
 //! scenarios), each made by warping the texture with the exact homography of the camera's
-//! pose. The IMU (10 Hz) has an accelerometer bias the VIO does not know and white noise, so
-//! the IMU-only propagation over the blank frames drifts by decimetres. The camera then sees the
-//! same part of the plane again: with relocalisation the pose snaps back to the map; without it
-//! the drift stays. `--nocapture` prints the per-frame errors.
+//! pose. The IMU (10 Hz) has white noise and an accelerometer bias the VIO estimates from
+//! vision while tracking; the bias then changes as the blank stretch begins (which the VIO's
+//! random-walk model allows but cannot see without vision), so the IMU-only propagation over
+//! the blank frames drifts by decimetres. The camera then sees the same part of the plane
+//! again: with relocalisation the pose snaps back to the map; without it the drift stays.
+//! `--nocapture` prints the per-frame errors.
 
 use nalgebra::{Matrix3, Vector3 as Na3};
 use rand::{Rng, SeedableRng};

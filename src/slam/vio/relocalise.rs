@@ -24,6 +24,10 @@
 //!   [`RelocParams::min_sigma_rotation_rad`]² and [`RelocParams::min_sigma_position_m`]² on the
 //!   diagonal (the map points carry their own error, which the fit does not see).
 //!
+//! * **Binding** ([`RelocParams::bind_matches`], done by the VIO): each inlier track becomes a
+//!   new landmark at its map point's position with a prior of σ
+//!   [`RelocParams::map_point_sigma_m`]; the map point moves to the new landmark's index.
+//!
 //! A failed relocalisation (empty map, too few candidates or matches, no PnP model, a singular
 //! fit) is `None`, not an error.
 
