@@ -83,8 +83,19 @@ pub struct VioArgs {
     true_imu: bool,
 }
 
-/// Columns of `estimate.csv`.
-pub const ESTIMATE_HEADER: &str = "frame,t,x,y,z,qx,qy,qz,qw,tracking_ok,n_inliers,n_landmarks,position_error_m,rotation_error_deg";
+/// Columns of `estimate.csv`; `reloc_inliers` is the PnP inlier count of a relocalisation
+/// against the map on that frame (0: none; always 0 on the synthetic modality, which has no
+/// images to describe).
+pub const ESTIMATE_HEADER: &str = "frame,t,x,y,z,qx,qy,qz,qw,tracking_ok,n_inliers,n_landmarks,position_error_m,rotation_error_deg,reloc_inliers";
+
+/// What a run produced, per frame.
+struct RunOutput {
+    estimates: Vec<FrameEstimate>,
+    /// PnP inliers of a relocalisation on the frame (0: none).
+    reloc_inliers: Vec<usize>,
+    /// Wall clock of each frame's VIO call, ms.
+    latency_ms: Vec<f64>,
+}
 
 pub fn run_vio(args: VioArgs) -> Result<(), Failure> {
     let scenario = Scenario::resolve(&args.scenario).map_err(input_error)?;
@@ -118,38 +129,22 @@ pub fn run_vio(args: VioArgs) -> Result<(), Failure> {
         .with_context(|| args.scenario.clone())
         .map_err(input_error)?;
     let started = std::time::Instant::now();
-    let mut latency_ms = Vec::new();
-    let estimates = match args.modality {
-        Modality::Synthetic => run_synthetic(
-            &args,
-            &scenario,
-            &truth,
-            params,
-            frames.clone(),
-            &mut latency_ms,
-        )?,
-        m => run_images(
-            &args,
-            m,
-            &scenario,
-            &truth,
-            params,
-            frames.clone(),
-            &mut latency_ms,
-        )?,
+    let run = match args.modality {
+        Modality::Synthetic => run_synthetic(&args, &scenario, &truth, params, frames.clone())?,
+        m => run_images(&args, m, &scenario, &truth, params, frames.clone())?,
     };
     let seconds = started.elapsed().as_secs_f64();
     write_outputs(
         &staged,
         &scenario,
         &truth,
-        &estimates,
+        &run,
         frames.start,
         args.modality,
         seconds,
-        &latency_ms,
     )?;
     let dest = staged.commit()?;
+    let estimates = &run.estimates;
     let ok = estimates.iter().filter(|e| e.tracking_ok).count();
     eprintln!(
         "wrote {} ({} frames, tracking {ok}/{}, {:.2} frames/s)",
@@ -204,8 +199,7 @@ fn run_synthetic(
     truth: &TruthSeries,
     params: VioParams,
     frames: std::ops::Range<usize>,
-    latency_ms: &mut Vec<f64>,
-) -> Result<Vec<FrameEstimate>, Failure> {
+) -> Result<RunOutput, Failure> {
     let scene = SyntheticScene::new(
         SyntheticParams {
             pixel_noise_px: args.pixel_noise,
@@ -237,6 +231,7 @@ fn run_synthetic(
         format!("VIO on {} (synthetic)", scenario.name),
     );
     let mut out = Vec::with_capacity(frames.len());
+    let mut latency_ms = Vec::with_capacity(frames.len());
     for k in frames {
         if k > first {
             vio.push_imu(&scene.imu_between(k - 1, k)[1..])?;
@@ -251,7 +246,13 @@ fn run_synthetic(
         bar.inc(1);
     }
     bar.finish_and_clear();
-    Ok(out)
+    // Observations carry no image: no descriptors, no relocalisation.
+    let reloc_inliers = vec![0; out.len()];
+    Ok(RunOutput {
+        estimates: out,
+        reloc_inliers,
+        latency_ms,
+    })
 }
 
 /// Mask and CLAHE of one frame (the paper's preprocessing, `fusion::pipeline`'s parameters).
@@ -310,8 +311,7 @@ fn run_images(
     truth: &TruthSeries,
     params: VioParams,
     frames: std::ops::Range<usize>,
-    latency_ms: &mut Vec<f64>,
-) -> Result<Vec<FrameEstimate>, Failure> {
+) -> Result<RunOutput, Failure> {
     let bands = match modality {
         Modality::Vis => Bands::Vis,
         Modality::Tir => Bands::Tir,
@@ -341,6 +341,8 @@ fn run_images(
         format!("VIO on {} ({})", scenario.name, modality.name()),
     );
     let mut out = Vec::with_capacity(frames.len());
+    let mut latency_ms = Vec::with_capacity(frames.len());
+    let mut reloc = Vec::with_capacity(frames.len());
     for k in frames {
         let (vis, tir) = match (&renderer, &args.images) {
             (Some(r), _) => {
@@ -379,10 +381,15 @@ fn run_images(
             .with_context(|| format!("frame {k}"))?;
         latency_ms.push(start.elapsed().as_secs_f64() * 1e3);
         out.push(est);
+        reloc.push(vio.last_stats().reloc_inliers);
         bar.inc(1);
     }
     bar.finish_and_clear();
-    Ok(out)
+    Ok(RunOutput {
+        estimates: out,
+        reloc_inliers: reloc,
+        latency_ms,
+    })
 }
 
 /// The scenario's IMU as measured (its noise table and seed), or the truth's.
@@ -431,12 +438,12 @@ fn write_outputs(
     dir: &StagedDir,
     scenario: &Scenario,
     truth: &TruthSeries,
-    estimates: &[FrameEstimate],
+    run: &RunOutput,
     first: usize,
     modality: Modality,
     seconds: f64,
-    latency_ms: &[f64],
 ) -> anyhow::Result<()> {
+    let (estimates, reloc_inliers) = (&run.estimates, &run.reloc_inliers);
     write_file(&dir.join("estimate.tum"), |w| {
         tum::write_tum(w, estimates.iter().map(|e| (e.t, e.target_from_cam)))
     })?;
@@ -460,7 +467,7 @@ fn write_outputs(
             errs.push((dp, dr));
             writeln!(
                 w,
-                "{k},{:.6},{:.9},{:.9},{:.9},{:.12},{:.12},{:.12},{:.12},{},{},{},{dp:.9},{dr:.9}",
+                "{k},{:.6},{:.9},{:.9},{:.9},{:.12},{:.12},{:.12},{:.12},{},{},{},{dp:.9},{dr:.9},{}",
                 e.t,
                 p.x,
                 p.y,
@@ -471,7 +478,8 @@ fn write_outputs(
                 s * q.w,
                 u8::from(e.tracking_ok),
                 e.n_inliers,
-                e.n_landmarks
+                e.n_landmarks,
+                reloc_inliers.get(i).copied().unwrap_or(0)
             )?;
         }
         Ok(())
@@ -484,6 +492,7 @@ fn write_outputs(
         "tracking_ok_fraction": estimates.iter().filter(|e| e.tracking_ok).count() as f64 / n,
         "mean_inliers": estimates.iter().map(|e| e.n_inliers).sum::<usize>() as f64 / n,
         "mean_landmarks": estimates.iter().map(|e| e.n_landmarks).sum::<usize>() as f64 / n,
+        "relocalisations": reloc_inliers.iter().filter(|&&r| r > 0).count(),
         "position_error_m": {
             "mean": errs.iter().map(|e| e.0).sum::<f64>() / n,
             "max": errs.iter().map(|e| e.0).fold(0.0, f64::max),
@@ -495,7 +504,7 @@ fn write_outputs(
         "seconds": seconds,
         // Wall clock of each frame's VIO call (frontend + backend; the synthetic scene has no
         // frontend), not of reading or conditioning the images. Timing, so not reproducible.
-        "latency_ms": latency_summary(latency_ms),
+        "latency_ms": latency_summary(&run.latency_ms),
         "vistir_version": env!("CARGO_PKG_VERSION"),
     });
     std::fs::write(

@@ -40,7 +40,8 @@
 //! * **Landmark dropping**: a landmark that leaves the window is marginalised by the smoother
 //!   with the poses that saw it (its information stays in the linear prior). If its track is
 //!   seen again later it becomes a new landmark (a new variable; track ids are never reused by
-//!   the frontend, only the synthetic scene does so).
+//!   the frontend, only the synthetic scene does so). Its position and descriptor stay in the
+//!   map for relocalisation (below).
 //! * **Landmark distance**: Kimera's default 10 m would reject every landmark at the
 //!   scenarios' 15 m range (the paper says it re-tuned Kimera without listing values);
 //!   [`VioParams::max_landmark_distance_m`] defaults to 100 m, twice the farthest scenario.
@@ -49,11 +50,27 @@
 //!   prior sigmas of [`InitialSigmas`].
 //! * **Bias random walk**: floored at [`MIN_BIAS_WALK_DENSITY`] (the paper's table has no
 //!   accelerometer random walk, which would make the combined factor singular).
-//! * **Not done**: relocalisation against the map after a blank stretch (descriptor matching +
-//!   PnP). A track the frontend loses is gone; after a blank stretch shorter than the lag the
-//!   synthetic scene's re-observed landmarks are still in the window and re-anchor the pose at
-//!   once (`tests/vio_synthetic.rs`), but the image frontend gives new track ids, so a rendered
-//!   run starts new landmarks from the IMU-propagated pose.
+//! * **Map and relocalisation** ([`relocalise`], [`VioParams::relocalisation`], on
+//!   [`Vio::push_frame`] only: descriptors need the image). Every landmark is also kept in a
+//!   map (latest position, rBRIEF descriptor at its pixel in the latest keyframe that saw it),
+//!   which outlives the smoother's window; at most `max_map_points`, the least recently seen
+//!   dropped first. The VIO is *lost* after `lost_after_frames` (1) IMU-only frames, or on a
+//!   tracked frame whose observations are all new detections. On each later keyframe with
+//!   vision (at most `max_attempts` = 5) the observations that are not landmarks are described,
+//!   matched against the map points in the IMU-predicted view (grown by half the image per
+//!   side; cross-check, ratio 0.8, ≤ 64 bits) and P3P RANSAC runs on the matches (3 px,
+//!   ≥ 15 inliers). On success the keyframe's pose starts at the PnP pose with a prior of the
+//!   fit's covariance (σ 3 px, floors 1 mrad / 1 cm), and each inlier track becomes a landmark
+//!   at its map point with a 2 cm prior (`bind_matches`), so the following frames keep
+//!   observing the old map; [`FrameStats`] reports `relocalised` and the inlier count (the
+//!   `reloc_inliers` column of `vistir vio`'s CSV). A failed attempt is just "not
+//!   relocalised": the new tracks are triangulated from the IMU-propagated pose as before.
+//!   The pose prior and the bound landmarks' priors use the same matches, so that keyframe's
+//!   map evidence counts twice (a deliberate bias towards the map, which after a long blank is
+//!   far better than the IMU). Measured (`tests/vio_reloc.rs`, 320×240 warped texture, 40 s
+//!   blank with an accelerometer-bias change): IMU-only drift 0.69 m at the last blank frame
+//!   and 1.12 m at the first frame back; relocalised on it with 47 of 49 matches, error
+//!   3.6 cm, ≤ 4.8 cm over the 5 frames after (without relocalisation ≥ 0.65 m).
 //!
 //! # Measured (`tests/vio_synthetic.rs`, 15m-range truth, VIS intrinsics, 400 box landmarks)
 //!
@@ -68,6 +85,7 @@
 //! constants (the issue's 1 cm for the noise-free orbit; the noisy ones just above the run).
 
 mod landmarks;
+pub mod relocalise;
 
 use std::collections::VecDeque;
 
@@ -82,12 +100,15 @@ use super::graph::{
 };
 use super::preintegration::{ImuBias, Preintegrated, PreintegrationParams};
 use super::smoother::{FixedLagSmoother, LandmarkLinks, SmootherParams};
-use super::types::{FrameEstimate, FrameObservations};
+use super::types::{FrameEstimate, FrameObservations, TrackId};
 use crate::camera::Intrinsics;
+use crate::features::orb::{OrbParams, orb_describe};
 use crate::frames::{Cam, Pose, Target, Vector3};
 use crate::imgproc::GrayU8;
 use crate::imu::{ImuSample, NavState};
 use landmarks::{KeyframeObservation, Tracks, TriangulationGate, reprojection_error};
+pub use relocalise::RelocParams;
+use relocalise::{LandmarkMap, Query, relocalise};
 
 /// Two times closer than this are the same instant, s (IMU samples and frames share clocks).
 pub const TIME_EPS_S: f64 = 1e-9;
@@ -153,6 +174,9 @@ pub struct VioParams {
     /// IMU noise model and gravity. Default the paper's table at 10 Hz, zero gravity. Bias
     /// random-walk densities below [`MIN_BIAS_WALK_DENSITY`] are raised to it.
     pub preintegration: PreintegrationParams,
+    /// The landmark map and relocalisation against it ([`Vio::push_frame`] only: it needs the
+    /// image for descriptors). Defaults in [`RelocParams`].
+    pub relocalisation: RelocParams,
 }
 
 impl Default for VioParams {
@@ -171,6 +195,7 @@ impl Default for VioParams {
             landmark_links: LandmarkLinks::MarginalizeWithExpired,
             frontend: FrontendParams::default(),
             preintegration: PreintegrationParams::default(),
+            relocalisation: RelocParams::default(),
         }
     }
 }
@@ -201,6 +226,7 @@ impl VioParams {
             });
         }
         self.frontend.validate()?;
+        self.relocalisation.validate()?;
         self.preintegration.validate()
     }
 }
@@ -263,6 +289,13 @@ pub struct FrameStats {
     pub new_landmarks: usize,
     /// Observations rejected by the reprojection gate.
     pub rejected: usize,
+    /// A relocalisation against the map was tried on this keyframe.
+    pub reloc_attempted: bool,
+    /// It succeeded: the keyframe got the PnP pose as initial value and a pose prior.
+    pub relocalised: bool,
+    /// Descriptor matches and PnP inliers of the attempt (0 when none).
+    pub reloc_matches: usize,
+    pub reloc_inliers: usize,
 }
 
 /// The monocular VIO backend.
@@ -284,6 +317,12 @@ pub struct Vio {
     last_stats: FrameStats,
     /// Built by the first [`Vio::push_frame`] (for that image's size).
     frontend: Option<Frontend>,
+    /// Every described landmark of the run (`relocalise`).
+    map: LandmarkMap,
+    /// Consecutive IMU-only frames.
+    untracked_frames: usize,
+    /// Lost: relocalisation is tried on keyframes with vision, `Some(attempts made)`.
+    lost: Option<usize>,
 }
 
 fn pose_key(k: u64) -> PoseKey {
@@ -384,6 +423,9 @@ impl Vio {
             next_landmark: 0,
             last_stats: FrameStats::default(),
             frontend: None,
+            map: LandmarkMap::default(),
+            untracked_frames: 0,
+            lost: None,
         };
         vio.add_first_keyframe(&initial).map_err(graph_err(0))?;
         Ok(vio)
@@ -511,7 +553,17 @@ impl Vio {
         };
         let frontend = self.frontend.as_mut().expect("built above");
         let obs = frontend.process(t, image, mask, rotation)?;
-        self.push_observations(&obs)
+        self.push_observations_with(&obs, Some(image))
+    }
+
+    /// Points in the landmark map (see `relocalise`; only [`Vio::push_frame`] fills it).
+    pub fn map_len(&self) -> usize {
+        self.map.len()
+    }
+
+    /// Whether the VIO is lost (waiting to relocalise against the map).
+    pub fn is_lost(&self) -> bool {
+        self.lost.is_some()
     }
 
     /// The frontend's statistics of the last [`Vio::push_frame`] (`None` before the first).
@@ -565,10 +617,19 @@ impl Vio {
     }
 
     /// One frame's observations (after the IMU up to its time was pushed): the frame's
-    /// real-time estimate.
+    /// real-time estimate. Without the image there are no descriptors, so neither the map nor
+    /// relocalisation (that is [`Vio::push_frame`]).
     pub fn push_observations(
         &mut self,
         obs: &FrameObservations,
+    ) -> Result<FrameEstimate, SlamError> {
+        self.push_observations_with(obs, None)
+    }
+
+    fn push_observations_with(
+        &mut self,
+        obs: &FrameObservations,
+        image: Option<&GrayU8>,
     ) -> Result<FrameEstimate, SlamError> {
         let frame = obs.index;
         if !obs.t.is_finite() {
@@ -626,6 +687,10 @@ impl Vio {
             keyframe,
             ..FrameStats::default()
         };
+        let reloc = self.params.relocalisation.clone();
+        if reloc.enabled {
+            self.update_lost(obs, tracking_ok);
+        }
         if !keyframe {
             let state = self.predict()?;
             let n_landmarks = obs
@@ -649,6 +714,8 @@ impl Vio {
         let mut factors: Vec<Box<dyn Factor>> = Vec::new();
         let mut values = Values::new();
         let mut stamps: Vec<(RawKey, f64)> = Vec::new();
+        // Tracks bound to map points by a relocalisation on this keyframe.
+        let mut bound = 0;
         let j = if attach_to_first {
             self.last.index
         } else {
@@ -677,13 +744,55 @@ impl Vio {
                 (bias_key(j).raw(), ts),
             ]);
             self.last.state = pred;
+            if let (Some(attempts), Some(image), true) = (self.lost, image, tracking_ok) {
+                let (found, matches) =
+                    self.try_relocalise(obs, image, &pred.target_from_cam.isometry())?;
+                let mut stats = self.last_stats;
+                stats.reloc_attempted = true;
+                stats.reloc_matches = matches;
+                match found {
+                    Some(r) => {
+                        let noise = NoiseModel::from_covariance(
+                            &nalgebra::DMatrix::from_column_slice(6, 6, r.covariance.as_slice()),
+                        )
+                        .map_err(graph_err(frame))?;
+                        factors.push(Box::new(
+                            PriorFactor::new(pose_key(j), r.world_from_cam, noise)
+                                .map_err(graph_err(frame))?,
+                        ));
+                        values.insert(pose_key(j), r.world_from_cam);
+                        self.last.state.target_from_cam =
+                            Pose::<Target, Cam>::from_isometry_unchecked(r.world_from_cam);
+                        stats.relocalised = true;
+                        stats.reloc_inliers = r.inliers.len();
+                        self.lost = None;
+                        if reloc.bind_matches {
+                            let n = self.bind_to_map(
+                                obs,
+                                j,
+                                &r.inliers,
+                                &mut factors,
+                                &mut values,
+                                &mut stamps,
+                            )?;
+                            stats.new_landmarks += n;
+                            stats.factors += n;
+                            bound = n;
+                        }
+                    }
+                    None => {
+                        self.lost = (attempts + 1 < reloc.max_attempts).then_some(attempts + 1);
+                    }
+                }
+                self.last_stats = stats;
+            }
             j
         };
 
-        let mut n_landmarks = 0;
+        let mut n_landmarks = bound;
         if tracking_ok {
             let world_from_cam_j = self.last.state.target_from_cam.isometry();
-            n_landmarks = self.vision_factors(
+            n_landmarks += self.vision_factors(
                 obs,
                 j,
                 &world_from_cam_j,
@@ -712,6 +821,9 @@ impl Vio {
             has_frame: true,
         };
         self.pim.reset(self.last.bias)?;
+        if let (true, Some(image)) = (reloc.enabled, image) {
+            self.update_map(j, image, frame)?;
+        }
         self.prune();
         Ok(FrameEstimate {
             t: obs.t,
@@ -776,6 +888,10 @@ impl Vio {
         };
         for o in sorted {
             let track = self.tracks.entry(o.track).or_default();
+            // Already observed in `j`: bound to the map by this keyframe's relocalisation.
+            if track.observations.last().is_some_and(|ko| ko.keyframe == j) {
+                continue;
+            }
             let kobs = KeyframeObservation {
                 keyframe: j,
                 px: o.px,
@@ -817,6 +933,159 @@ impl Vio {
         }
         self.last_stats = stats;
         Ok(seen)
+    }
+
+    /// Binds the relocalisation's inlier tracks (track, map landmark) to new landmarks at the
+    /// map positions, each with a prior of σ [`RelocParams::map_point_sigma_m`] and the
+    /// projection factor of its observation in keyframe `j`. The map point is handed over to
+    /// the new landmark (removed under its old index). Returns the landmarks created.
+    fn bind_to_map(
+        &mut self,
+        obs: &FrameObservations,
+        j: u64,
+        inliers: &[(TrackId, u64)],
+        factors: &mut Vec<Box<dyn Factor>>,
+        values: &mut Values,
+        stamps: &mut Vec<(RawKey, f64)>,
+    ) -> Result<usize, SlamError> {
+        let frame = obs.index;
+        let pixel = NoiseModel::isotropic(2, self.params.pixel_sigma_px)
+            .and_then(|n| {
+                n.with_robust(RobustLoss::Huber {
+                    k: self.params.huber_k,
+                })
+            })
+            .map_err(graph_err(frame))?;
+        let prior = NoiseModel::isotropic(3, self.params.relocalisation.map_point_sigma_m)
+            .map_err(graph_err(frame))?;
+        let mut n = 0;
+        for &(track_id, old) in inliers {
+            let Some(o) = obs.observations.iter().find(|o| o.track == track_id) else {
+                continue;
+            };
+            let Some(point) = self.map.remove(old) else {
+                continue;
+            };
+            let l = self.next_landmark;
+            self.next_landmark += 1;
+            let key = LandmarkKey::new(l);
+            values.insert(key, point.position);
+            stamps.push((key.raw(), j as f64));
+            factors.push(Box::new(
+                PriorFactor::new(key, point.position, prior.clone()).map_err(graph_err(frame))?,
+            ));
+            factors.push(Box::new(
+                ProjectionFactor::new(pose_key(j), key, o.px, self.calib, None, pixel.clone())
+                    .map_err(graph_err(frame))?,
+            ));
+            self.map.insert(l, point);
+            let track = self.tracks.entry(track_id).or_default();
+            track.observations.push(KeyframeObservation {
+                keyframe: j,
+                px: o.px,
+            });
+            track.landmark = Some(l);
+            n += 1;
+        }
+        Ok(n)
+    }
+
+    /// Lost-state bookkeeping of one frame (see `relocalise`): lost after
+    /// `lost_after_frames` IMU-only frames, or on a tracked frame of new detections only.
+    fn update_lost(&mut self, obs: &FrameObservations, tracking_ok: bool) {
+        if self.map.is_empty() {
+            return;
+        }
+        if tracking_ok {
+            self.untracked_frames = 0;
+            if self.lost.is_none() && obs.observations.iter().all(|o| o.age <= 1) {
+                self.lost = Some(0);
+            }
+        } else {
+            self.untracked_frames += 1;
+            if self.lost.is_none()
+                && self.untracked_frames >= self.params.relocalisation.lost_after_frames
+            {
+                self.lost = Some(0);
+            }
+        }
+    }
+
+    /// Describes the frame's observations that are not landmarks in the window and
+    /// relocalises them against the map from `predicted` (`world_from_cam`).
+    fn try_relocalise(
+        &self,
+        obs: &FrameObservations,
+        image: &GrayU8,
+        predicted: &Isometry3<f64>,
+    ) -> Result<(Option<relocalise::Relocalisation>, usize), SlamError> {
+        let fresh: Vec<_> = obs
+            .observations
+            .iter()
+            .filter(|o| {
+                self.tracks
+                    .get(&o.track)
+                    .is_none_or(|t| t.landmark.is_none())
+            })
+            .collect();
+        let points: Vec<[f32; 2]> = fresh
+            .iter()
+            .map(|o| [o.px.x as f32, o.px.y as f32])
+            .collect();
+        let descriptors = orb_describe(image, &points, &OrbParams::default()).map_err(|e| {
+            SlamError::BadFrame {
+                frame: obs.index,
+                reason: format!("describing for relocalisation: {e}"),
+            }
+        })?;
+        let queries: Vec<Query> = fresh
+            .iter()
+            .zip(descriptors)
+            .filter_map(|(o, d)| {
+                d.map(|descriptor| Query {
+                    track: o.track,
+                    px: o.px,
+                    descriptor,
+                })
+            })
+            .collect();
+        relocalise(
+            &self.map,
+            &queries,
+            predicted,
+            &self.intrinsics,
+            &self.params.relocalisation,
+            obs.index,
+        )
+    }
+
+    /// After keyframe `j`'s update: every landmark in the smoother gets its new position in the
+    /// map; those observed in `j` are described at their pixel there; then the map is bounded.
+    fn update_map(&mut self, j: u64, image: &GrayU8, frame: usize) -> Result<(), SlamError> {
+        let est = self.smoother.estimate();
+        let mut seen: Vec<(u64, nalgebra::Vector3<f64>, [f32; 2])> = Vec::new();
+        for t in self.tracks.values() {
+            let Some(l) = t.landmark else { continue };
+            let Ok(p) = est.get(LandmarkKey::new(l)) else {
+                continue;
+            };
+            self.map.set_position(l, p);
+            if let Some(o) = t.observations.last().filter(|o| o.keyframe == j) {
+                seen.push((l, p, [o.px.x as f32, o.px.y as f32]));
+            }
+        }
+        let points: Vec<[f32; 2]> = seen.iter().map(|s| s.2).collect();
+        let descriptors = orb_describe(image, &points, &OrbParams::default()).map_err(|e| {
+            SlamError::BadFrame {
+                frame,
+                reason: format!("describing landmarks: {e}"),
+            }
+        })?;
+        for ((l, p, _), d) in seen.into_iter().zip(descriptors) {
+            self.map.observe(l, p, d, j);
+        }
+        self.map.prune(self.params.relocalisation.max_map_points);
+        Ok(())
     }
 
     /// Forgets observations of keyframes that left the window and landmarks the smoother
