@@ -29,7 +29,9 @@
 //! 5. **Detect** (keyframes only). GFTT runs inside the caller's mask with every pixel closer
 //!    than `min_distance` to a surviving track masked out (Kimera's detection mask), asking for
 //!    the budget (`detector.max_corners`) minus the tracks alive; new tracks get fresh ids and
-//!    age 1. Ids are never reused.
+//!    age 1. Ids are never reused. With a mask, [`gftt`] scores only the mask's bounding box
+//!    (plus the few pixels its scores need), the same corners as the whole frame at the cost
+//!    of the target's box.
 //!
 //! A blank or featureless frame (the VIS camera in eclipse) loses every track and detects
 //! nothing: it gives zero observations, not an error, and the next textured frame (a keyframe

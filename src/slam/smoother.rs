@@ -17,13 +17,20 @@
 //!    that linearisation point from then on: every factor is linearised there (first-estimate
 //!    Jacobians) and the key's estimate is `lin ⊕ δ`.
 //!
-//! **Landmarks** are treated like any other key: they leave the window when *their own*
-//! timestamp expires, as in gtsam. A landmark observed by a marginalised pose but re-stamped
-//! later stays, and its observations from that pose live on inside the dense prior (which then
-//! links the landmark to the pose's separator). The VIO gives a landmark the timestamp of its
-//! latest observation, so a landmark leaves with the last keyframe that saw it. A key that no
-//! factor touches when it expires is simply dropped (gtsam erases it too); a marginalisation
-//! that leaves no separator (everything expired at once) drops the factors without a prior.
+//! **Landmarks**, with [`LandmarkLinks::Marginalize`] (the default, gtsam's rule), are treated
+//! like any other key: they leave the window when *their own* timestamp expires. A landmark
+//! observed by a marginalised pose but re-stamped later stays, and its observations from that
+//! pose live on inside the dense prior (which then links the landmark to the pose's
+//! separator). That is exact but costly: the prior grows by three dimensions per landmark the
+//! pose saw, and every landmark in it leaves the Schur elimination — on the synthetic
+//! 15m-range run (~140 landmarks per frame) the VIO's update took a median of 0.4 s at 60
+//! frames and 2.2 s (43 s at worst) at 200. With [`LandmarkLinks::MarginalizeWithExpired`]
+//! (the VIO's choice) the landmarks an expiring key shares a factor with go with it, all
+//! their factors included, as a smart-factor smoother (Kimera's) marginalises a smart factor
+//! whose oldest pose leaves: the prior stays on the window's non-landmark keys and every
+//! landmark stays eliminable. A key that no factor touches when it expires is simply dropped
+//! (gtsam erases it too); a marginalisation that leaves no separator (everything expired at
+//! once) drops the factors without a prior.
 //!
 //! **Bad input** is refused before anything changes (the smoother is left as it was, checked by
 //! `tests/smoother_gtsam.rs`): a new
@@ -42,8 +49,11 @@
 //! the estimates agree to 1.8e-9 m / 1.0e-10 rad for poses and 6.1e-9 for the other
 //! variables (tolerances 1e-8 m, 1e-9 rad, 3e-8; the issue asks 1e-4), while gtsam's held keys
 //! sit up to 0.27 from their linearisation point — without the first-estimate rule the two
-//! differ by up to 0.96 m on the same sequence. Cost: every LM trial evaluates the whole
-//! window; the solve uses the Schur-complement sparse Cholesky of [`crate::slam::graph`].
+//! differ by up to 0.96 m on the same sequence. [`LandmarkLinks::MarginalizeWithExpired`] on
+//! the same sequence equals gtsam's rule with the linked landmarks re-stamped to expire at
+//! once, to 2.8e-17 (117 landmarks marginalised early). Cost: every LM trial evaluates the
+//! whole window; the solve eliminates the landmarks by Schur complement and factors the
+//! reduced system dense (up to 2000 scalars) or sparse ([`crate::slam::graph`]).
 
 use std::collections::BTreeMap;
 

@@ -2,8 +2,9 @@
 //!
 //! Landmarks that no factor shares with another landmark have a block-diagonal `H_ll` (3×3
 //! blocks), so the reduced camera system `S = H_cc − H_cl H_ll⁻¹ H_lc`,
-//! `S δ_c = −g_c + H_cl H_ll⁻¹ g_l` is formed block by block, factored by faer's sparse
-//! LLᵀ (upper triangle), and the landmarks are back-substituted,
+//! `S δ_c = −g_c + H_cl H_ll⁻¹ g_l` is formed block by block, factored by faer's dense LLᵀ
+//! up to [`DENSE_MAX_DIM`] scalars (a VIO window of 25 keyframes is ~400) and by its sparse
+//! LLᵀ (upper triangle) above, and the landmarks are back-substituted,
 //! `δ_l = H_ll⁻¹ (−g_l − H_lc δ_c)`. Damping is gtsam's default `λ I` on every variable
 //! (`diagonalDamping = false`), added before the elimination, so the step equals gtsam's full
 //! damped solve up to rounding.

@@ -20,10 +20,11 @@
 //!   outlier rejection): such an observation is dropped, the landmark kept. A track that is not
 //!   yet a landmark is triangulated from its oldest and newest keyframe observations in the
 //!   window (see `landmarks`); on success the landmark enters with factors for all of them.
-//!   A landmark's smoother timestamp is its latest observing keyframe, so it stays as long as
-//!   it is seen and is marginalised with the last pose that saw it.
-//! * **Smoother** update (gtsam `BatchFixedLagSmoother` semantics, Levenberg–Marquardt on the
-//!   window, the states older than the lag marginalised into a dense linear prior).
+//!   A landmark's smoother timestamp is its latest observing keyframe.
+//! * **Smoother** update (gtsam `BatchFixedLagSmoother` semantics, Levenberg–Marquardt
+//!   ([`vio_lm_params`]) on the window, the states older than the lag marginalised into a
+//!   dense linear prior, together with the landmarks they saw:
+//!   [`LandmarkLinks::MarginalizeWithExpired`], see `smoother`).
 //!
 //! The estimate of a keyframe is the smoother's value of `x_k` right after its update; a
 //! non-keyframe's is the IMU prediction from the latest keyframe (its `tracking_ok` still says
@@ -37,11 +38,16 @@
 //! * **Outliers** are rejected before they enter the graph (the reprojection gate above, and
 //!   the triangulation checks), not removed afterwards: the smoother has no factor removal, and
 //!   the Huber loss bounds the influence of what passes the gate.
-//! * **Landmark dropping**: a landmark that leaves the window is marginalised by the smoother
-//!   with the poses that saw it (its information stays in the linear prior). If its track is
-//!   seen again later it becomes a new landmark (a new variable; track ids are never reused by
-//!   the frontend, only the synthetic scene does so). Its position and descriptor stay in the
-//!   map for relocalisation (below).
+//! * **Landmarks leave with the oldest keyframe that saw them**, marginalised with it (their
+//!   information stays in the linear prior), as Kimera's smart factors do, rather than with
+//!   the last one (gtsam's rule for variables): that keeps every landmark Schur-eliminable and
+//!   the prior on the window's states, the difference between ~40 ms and seconds per frame
+//!   (see `smoother`). A track still seen becomes a new landmark once two new observations
+//!   have 1° of parallax (3 frames on the synthetic run, where all tracks start at frame 0 and
+//!   so leave together at frame 27; the frontend's tracks are at most 25 frames old anyway).
+//!   Costs accuracy on the noisy synthetic run: 6.7 cm max on 40 frames against 4.6 cm with
+//!   gtsam's rule. A landmark's position and descriptor stay in the map for relocalisation
+//!   (below).
 //! * **Landmark distance**: Kimera's default 10 m would reject every landmark at the
 //!   scenarios' 15 m range (the paper says it re-tuned Kimera without listing values);
 //!   [`VioParams::max_landmark_distance_m`] defaults to 100 m, twice the farthest scenario.
