@@ -215,6 +215,22 @@ fn klt(c: &mut Criterion<Clock>) {
             )
         });
     }
+    // A tracker fed frame after frame: both pyramids rebuilt in storage kept from the last call
+    // (`Pyramid::rebuild`, derivatives included), so nothing is allocated in the steady state;
+    // both pyramids and the derivatives are still computed in the timed part.
+    for (n, pool) in &pools {
+        let mut pa = Pyramid::build(&a, &pp).expect("pyramid");
+        let mut pb = Pyramid::build(&b, &pp).expect("pyramid");
+        group.bench_function(format!("vistir_{n}thread_reuse_buffers"), |bch| {
+            bch.iter(|| {
+                pool.install(|| {
+                    pa.rebuild(&a, &pp).expect("pyramid");
+                    pb.rebuild(&b, &pp).expect("pyramid");
+                    track(&pa, &pb, &pts, None, &kp).expect("track")
+                })
+            })
+        });
+    }
     // The parts: building both pyramids (with the first one's derivatives), and tracking alone.
     let (_, pool1) = &pools[0];
     group.bench_function("vistir_1thread_pyramids_only", |bch| {
@@ -328,6 +344,68 @@ fn klt(c: &mut Criterion<Clock>) {
         let theirs = run_pyr(&build(&cv_a));
         for (o, t) in ours.iter().zip(theirs.iter()) {
             assert_eq!(o.point, [t.x, t.y], "vistir and OpenCV (pyramids) disagree");
+        }
+        // OpenCV given the same storage reuse where its API allows it: both pyramids built by
+        // `buildOpticalFlowPyramid` into vectors kept from the last call (it re-creates a level
+        // only when its size or type changes), the first with its derivatives (so that
+        // `calcOpticalFlowPyrLK` reads them instead of differentiating into a buffer of its
+        // own each call). Only the three small output vectors are allocated, as vistir's
+        // `Vec<Track>` is.
+        let build_into = |img: &opencv::boxed_ref::BoxedRef<Mat>, pyr: &mut Vector<Mat>, deriv| {
+            opencv::video::build_optical_flow_pyramid(
+                img,
+                pyr,
+                Size::new(24, 24),
+                4,
+                deriv,
+                opencv::core::BORDER_REFLECT_101,
+                opencv::core::BORDER_CONSTANT,
+                true,
+            )
+            .expect("pyramid");
+        };
+        let track_pyr = |pa: &Vector<Mat>, pb: &Vector<Mat>| {
+            let (mut next, mut status, mut err) = (
+                Vector::<Point2f>::new(),
+                Vector::<u8>::new(),
+                Vector::<f32>::new(),
+            );
+            opencv::video::calc_optical_flow_pyr_lk(
+                pa,
+                pb,
+                &prev,
+                &mut next,
+                &mut status,
+                &mut err,
+                Size::new(24, 24),
+                4,
+                crit,
+                0,
+                1e-4,
+            )
+            .expect("LK");
+            next
+        };
+        let (mut cv_pa, mut cv_pb) = (Vector::<Mat>::new(), Vector::<Mat>::new());
+        build_into(&cv_a, &mut cv_pa, true);
+        build_into(&cv_b, &mut cv_pb, false);
+        let theirs = track_pyr(&cv_pa, &cv_pb);
+        for (o, t) in ours.iter().zip(theirs.iter()) {
+            assert_eq!(
+                o.point,
+                [t.x, t.y],
+                "vistir and OpenCV (kept pyramids) disagree"
+            );
+        }
+        for threads in [1, 2] {
+            set_num_threads(threads).expect("set_num_threads");
+            group.bench_function(format!("opencv_{threads}thread_reuse_buffers"), |bch| {
+                bch.iter(|| {
+                    build_into(&cv_a, &mut cv_pa, true);
+                    build_into(&cv_b, &mut cv_pb, false);
+                    track_pyr(&cv_pa, &cv_pb)
+                })
+            });
         }
         for threads in [1, 2] {
             set_num_threads(threads).expect("set_num_threads");

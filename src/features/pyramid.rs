@@ -31,7 +31,7 @@
 //! (`benches/klt.rs`, `vistir_1thread_pyramids_only`).
 
 use std::mem::MaybeUninit;
-use std::sync::OnceLock;
+use std::sync::{Mutex, OnceLock};
 
 use rayon::prelude::*;
 
@@ -99,13 +99,43 @@ pub struct Level {
     /// `(height + 2·border + 1)` rows of `width + 2·border` samples (the last row zeros).
     image: Vec<u8>,
     deriv: OnceLock<Vec<i16>>,
+    /// The storage of the derivatives of the level this one was rebuilt from (empty if none),
+    /// taken by the next [`Level::deriv`] so that a rebuilt pyramid allocates nothing.
+    spare_deriv: Mutex<Vec<i16>>,
 }
 
 impl Level {
-    fn new(src: &GrayU8, border: usize) -> Level {
+    /// A level holding nothing yet, to be filled by [`Level::fill_from`] or [`Level::down_into`].
+    fn empty() -> Level {
+        Level {
+            width: 0,
+            height: 0,
+            border: 0,
+            image: Vec::new(),
+            deriv: OnceLock::new(),
+            spare_deriv: Mutex::new(Vec::new()),
+        }
+    }
+
+    /// Sets the geometry for new contents, keeping the storage: the old derivatives' buffer
+    /// becomes the spare the next [`Level::deriv`] fills.
+    fn reset(&mut self, width: usize, height: usize, border: usize) {
+        (self.width, self.height, self.border) = (width, height, border);
+        if let Some(d) = self.deriv.take() {
+            *self
+                .spare_deriv
+                .get_mut()
+                .unwrap_or_else(|e| e.into_inner()) = d;
+        }
+    }
+
+    /// Makes this level `src` with its reflected border, in this level's storage.
+    fn fill_from(&mut self, src: &GrayU8, border: usize) {
         let (w, h) = src.size();
+        self.reset(w, h, border);
         let stride = w + 2 * border;
-        let mut image = par_rows(
+        par_rows_into(
+            &mut self.image,
             h + 2 * border + 1,
             stride,
             0u8,
@@ -113,35 +143,38 @@ impl Level {
             |_, py, out| {
                 if (border..border + h).contains(&py) {
                     out[border..border + w].copy_from_slice(src.row(py - border));
+                } else if py == h + 2 * border {
+                    out.fill(0);
                 }
+                // The border rows and columns are `fill_border`'s.
             },
         );
-        fill_border(&mut image, w, h, border);
-        Level {
-            width: w,
-            height: h,
-            border,
-            image,
-            deriv: OnceLock::new(),
-        }
+        fill_border(&mut self.image, w, h, border);
     }
 
-    /// The next level: `cv::pyrDown` of this one, written straight into its padded buffer. The
-    /// five source rows and columns of each output (2x − 2 … 2x + 2, reflected) are read from this
-    /// level's reflected border, which holds exactly the `BORDER_REFLECT_101` samples.
-    fn down(&self) -> Level {
+    /// Makes `dst` the next level: `cv::pyrDown` of this one, written straight into `dst`'s
+    /// padded buffer. The five source rows and columns of each output (2x − 2 … 2x + 2,
+    /// reflected) are read from this level's reflected border, which holds exactly the
+    /// `BORDER_REFLECT_101` samples.
+    fn down_into(&self, dst: &mut Level) {
         let (w, h, b) = (self.width, self.height, self.border);
         let (dw, dh) = (w.div_ceil(2), h.div_ceil(2));
+        dst.reset(dw, dh, b);
         let (ss, ds) = (self.stride(), dw + 2 * b);
         // Source columns −2 … 2·dw (2·dw + 3 samples) of the five rows of output row y.
         let n = 2 * dw + 3;
-        let mut image = par_rows(
+        par_rows_into(
+            &mut dst.image,
             dh + 2 * b + 1,
             ds,
             0u8,
             || vec![0u16; n],
             |vsum, py, out| {
+                if py == dh + 2 * b {
+                    out.fill(0);
+                }
                 if !(b..b + dh).contains(&py) {
+                    // The border rows are `fill_border`'s.
                     return;
                 }
                 let y = py - b;
@@ -152,14 +185,7 @@ impl Level {
                 pyr_down_row_any(rows, vsum, &mut out[b..b + dw]);
             },
         );
-        fill_border(&mut image, dw, dh, b);
-        Level {
-            width: dw,
-            height: dh,
-            border: b,
-            image,
-            deriv: OnceLock::new(),
-        }
+        fill_border(&mut dst.image, dw, dh, b);
     }
 
     /// Width of the level (px, without the border).
@@ -211,7 +237,10 @@ impl Level {
                 width: w,
                 height: h,
             };
-            par_rows(
+            let mut buf =
+                std::mem::take(&mut *self.spare_deriv.lock().unwrap_or_else(|e| e.into_inner()));
+            par_rows_into(
+                &mut buf,
                 h + 2 * b + 1,
                 rs,
                 0i16,
@@ -220,30 +249,45 @@ impl Level {
                     if (b..b + h).contains(&py) {
                         let y = (py - b) as isize;
                         let rows = [src.row_ext(y - 1), src.row_ext(y), src.row_ext(y + 1)];
+                        row[..2 * b].fill(0);
+                        row[2 * (b + w)..].fill(0);
                         scharr_row_any(rows, smooth, diff, &mut row[2 * b..2 * (b + w)]);
+                    } else {
+                        row.fill(0);
                     }
                 },
-            )
+            );
+            buf
         })
     }
 }
 
-/// A `rows × row_len` buffer whose rows `fill(scratch, row index, row)` writes in parallel, each
-/// row set to `zero` just before — while it is in the core's cache — instead of zeroing the whole
-/// buffer through memory first and writing it again.
-fn par_rows<T, S>(
+/// Writes a `rows × row_len` buffer into `buf`, its rows in parallel: `fill(scratch, row index,
+/// row)` must write every element of its row. When `buf` already holds `rows · row_len` elements
+/// (a rebuild at the same size) they are overwritten in place, with no allocation and no
+/// zeroing; otherwise `buf`'s storage is reused (grown if short) and each row is set to `zero`
+/// just before `fill` — while it is in the core's cache — instead of zeroing the whole buffer
+/// through memory first and writing it again.
+fn par_rows_into<T, S>(
+    buf: &mut Vec<T>,
     rows: usize,
     row_len: usize,
     zero: T,
     init: impl Fn() -> S + Sync + Send,
     fill: impl Fn(&mut S, usize, &mut [T]) + Sync + Send,
-) -> Vec<T>
-where
+) where
     T: Copy + Send + Sync,
 {
     let len = rows * row_len;
-    let mut v: Vec<T> = Vec::with_capacity(len);
-    v.spare_capacity_mut()[..len]
+    if buf.len() == len {
+        buf.par_chunks_mut(row_len)
+            .enumerate()
+            .for_each_init(init, |scratch, (i, row)| fill(scratch, i, row));
+        return;
+    }
+    buf.clear();
+    buf.reserve(len);
+    buf.spare_capacity_mut()[..len]
         .par_chunks_mut(row_len)
         .enumerate()
         .for_each_init(init, |scratch, (i, row)| {
@@ -254,9 +298,9 @@ where
                 unsafe { std::slice::from_raw_parts_mut(row.as_mut_ptr() as *mut T, row.len()) };
             fill(scratch, i, row);
         });
-    // SAFETY: the rows cover 0 … len (len = rows · row_len) and each was initialised above.
-    unsafe { v.set_len(len) };
-    v
+    // SAFETY: the rows cover 0 … len (len = rows · row_len, within the capacity reserved above)
+    // and each was initialised above.
+    unsafe { buf.set_len(len) };
 }
 
 /// A level's image read through its reflected border: rows −1…height and columns −1…width are
@@ -290,7 +334,28 @@ impl Pyramid {
     /// image whose width or height is not larger than the window (OpenCV would track in it at
     /// level 0 only, with a window wider than the image).
     pub fn build(img: &GrayU8, params: &PyramidParams) -> Result<Pyramid, FeatureError> {
-        let what = "Pyramid::build";
+        let mut pyr = Pyramid {
+            levels: Vec::new(),
+            window: params.window,
+        };
+        pyr.build_levels(img, params, "Pyramid::build")?;
+        Ok(pyr)
+    }
+
+    /// Makes this pyramid that of `img`, as [`Pyramid::build`] would, in the storage it already
+    /// has: a tracker fed frames of one size allocates nothing once each of its pyramids has
+    /// been built (and differentiated) once. The result is the same bits as a fresh build's.
+    /// Errors: those of [`Pyramid::build`], which leave the pyramid as it was.
+    pub fn rebuild(&mut self, img: &GrayU8, params: &PyramidParams) -> Result<(), FeatureError> {
+        self.build_levels(img, params, "Pyramid::rebuild")
+    }
+
+    fn build_levels(
+        &mut self,
+        img: &GrayU8,
+        params: &PyramidParams,
+        what: &'static str,
+    ) -> Result<(), FeatureError> {
         let (w, h) = img.size();
         if img.is_empty() {
             return Err(FeatureError::EmptyImage { what });
@@ -309,20 +374,25 @@ impl Pyramid {
                 need: format!("both sides must exceed the {} px window", params.window),
             });
         }
-        let mut levels = vec![Level::new(img, params.window)];
-        for _ in 0..params.max_level {
-            let last = &levels[levels.len() - 1];
-            let (nw, nh) = (last.width.div_ceil(2), last.height.div_ceil(2));
-            if nw <= params.window || nh <= params.window {
+        // Levels stop when the next would be no larger than the window.
+        let mut count = 1;
+        let (mut lw, mut lh) = (w, h);
+        while count <= params.max_level {
+            (lw, lh) = (lw.div_ceil(2), lh.div_ceil(2));
+            if lw <= params.window || lh <= params.window {
                 break;
             }
-            let next = last.down();
-            levels.push(next);
+            count += 1;
         }
-        Ok(Pyramid {
-            levels,
-            window: params.window,
-        })
+        self.levels.truncate(count);
+        self.levels.resize_with(count, Level::empty);
+        self.levels[0].fill_from(img, params.window);
+        for k in 1..count {
+            let (done, rest) = self.levels.split_at_mut(k);
+            done[k - 1].down_into(&mut rest[0]);
+        }
+        self.window = params.window;
+        Ok(())
     }
 
     /// The levels, finest (the image) first.
@@ -711,6 +781,42 @@ mod tests {
         assert_eq!(d[2 * (2 * 6 + 3) + 1], 0);
         // Reflected border: x = 0 mirrors x = 1, so Ix = 0 there.
         assert_eq!(d[2 * (2 * 6)], 0);
+    }
+
+    /// A rebuilt pyramid — from one of the same size, a larger and a smaller one, each with its
+    /// derivatives computed — is bit for bit a fresh build, derivatives included; a failed
+    /// rebuild leaves it as it was.
+    #[test]
+    fn rebuild_in_place_equals_a_fresh_build() {
+        let img = |w: usize, h: usize, k: usize| {
+            GrayU8::from_fn(w, h, |x, y| ((x * 37 + y * 91 + k * x * y) % 256) as u8)
+        };
+        let pp = PyramidParams::default();
+        let same = |a: &Pyramid, b: &Pyramid| {
+            assert_eq!(a.levels().len(), b.levels().len());
+            assert_eq!(a.window(), b.window());
+            for (la, lb) in a.levels().iter().zip(b.levels()) {
+                assert_eq!(
+                    (la.width(), la.height(), la.border()),
+                    (lb.width(), lb.height(), lb.border())
+                );
+                assert!(la.padded() == lb.padded());
+                assert!(la.deriv() == lb.deriv());
+            }
+        };
+        let mut p = Pyramid::build(&img(300, 200, 1), &pp).unwrap();
+        p.levels().iter().for_each(|l| {
+            l.deriv();
+        });
+        for (w, h, k) in [(300, 200, 2), (411, 333, 3), (100, 90, 4), (300, 200, 5)] {
+            p.rebuild(&img(w, h, k), &pp).unwrap();
+            same(&p, &Pyramid::build(&img(w, h, k), &pp).unwrap());
+        }
+        assert!(matches!(
+            p.rebuild(&GrayU8::new(20, 20), &pp),
+            Err(FeatureError::ImageTooSmall { .. })
+        ));
+        same(&p, &Pyramid::build(&img(300, 200, 5), &pp).unwrap());
     }
 
     #[test]

@@ -343,6 +343,8 @@ pub struct Frontend {
     size: (usize, usize),
     pyramid: PyramidParams,
     previous: Option<Previous>,
+    /// The pyramid before the previous one, whose storage the next frame's is rebuilt in.
+    spare_pyramid: Option<Pyramid>,
     keyframe: Option<KeyframeRef>,
     next_id: TrackId,
     frames: usize,
@@ -406,6 +408,7 @@ impl Frontend {
             size: image_size,
             pyramid,
             previous: None,
+            spare_pyramid: None,
             keyframe: None,
             next_id: 0,
             frames: 0,
@@ -441,7 +444,11 @@ impl Frontend {
         cam_i_from_cam_j: Option<Rot3<Cam, Cam>>,
     ) -> Result<FrameObservations, SlamError> {
         self.check_input(t, image, mask, cam_i_from_cam_j.as_ref())?;
-        let pyramid = Pyramid::build(image, &self.pyramid).map_err(feature_error("pyramid"))?;
+        let pyramid = match self.spare_pyramid.take() {
+            Some(mut p) => p.rebuild(image, &self.pyramid).map(|()| p),
+            None => Pyramid::build(image, &self.pyramid),
+        }
+        .map_err(feature_error("pyramid"))?;
         // cam_j_from_cam_i: takes the previous frame's vectors into this frame's.
         let j_from_i = cam_i_from_cam_j.map(|r| r.inverse().matrix());
         let mut stats = FrameStats::default();
@@ -500,7 +507,8 @@ impl Frontend {
                 _ => 0,
             },
         };
-        self.previous = Some(Previous { t, pyramid, tracks });
+        let old = self.previous.replace(Previous { t, pyramid, tracks });
+        self.spare_pyramid = old.map(|p| p.pyramid);
         self.frames += 1;
         self.stats = stats;
         Ok(out)
