@@ -54,6 +54,8 @@ use super::FeatureError;
 use super::pyramid::{Level, Pyramid};
 
 #[cfg(target_arch = "x86_64")]
+mod avx2;
+#[cfg(target_arch = "x86_64")]
 mod sse2;
 
 const W_BITS: i32 = 14;
@@ -306,14 +308,14 @@ impl LevelStep<'_> {
                 return unsafe { track_level_avx2(self, st, scratch) };
             }
         }
-        track_level(self, st, scratch)
+        track_level::<false>(self, st, scratch)
     }
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
 unsafe fn track_level_avx2(step: &LevelStep, st: &mut PointState, scratch: &mut Scratch) {
-    track_level(step, st, scratch)
+    track_level::<true>(step, st, scratch)
 }
 
 /// The template patch of one point at one level (OpenCV's `IWinBuf`, `derivIWinBuf`).
@@ -359,7 +361,7 @@ fn padded_index(level: &Level, x: i32, y: i32) -> usize {
 /// One point at one level (the module documentation's steps), from the previous level's result
 /// in `st.track` (or the initial flow at the coarsest level).
 #[inline(always)]
-fn track_level(step: &LevelStep, st: &mut PointState, scratch: &mut Scratch) {
+fn track_level<const AVX2: bool>(step: &LevelStep, st: &mut PointState, scratch: &mut Scratch) {
     let (params, level, li, lj) = (step.params, step.level, step.li, step.lj);
     let win = params.window;
     let half = (win as f32 - 1.0) * 0.5;
@@ -397,7 +399,7 @@ fn track_level(step: &LevelStep, st: &mut PointState, scratch: &mut Scratch) {
         return finish(out, status, error);
     }
     let w = weights(prev_pt[0] - ix as f32, prev_pt[1] - iy as f32);
-    let [a11, a12, a22] = template_any(li, ix, iy, w, win, scratch);
+    let [a11, a12, a22] = template_any::<AVX2>(li, ix, iy, w, win, scratch);
     let d = a11 * a22 - a12 * a12;
     let eig =
         (a22 + a11 - ((a11 - a22) * (a11 - a22) + 4.0 * a12 * a12).sqrt()) / (2 * win * win) as f32;
@@ -419,7 +421,7 @@ fn track_level(step: &LevelStep, st: &mut PointState, scratch: &mut Scratch) {
             break;
         }
         let w = weights(next_pt[0] - jx as f32, next_pt[1] - jy as f32);
-        let [b1, b2] = mismatch_any(lj, jx, jy, w, win, scratch);
+        let [b1, b2] = mismatch_any::<AVX2>(lj, jx, jy, w, win, scratch);
         let delta = [(a12 * b2 - a22 * b1) * d, (a12 * b1 - a11 * b2) * d];
         next_pt = [next_pt[0] + delta[0], next_pt[1] + delta[1]];
         out = [next_pt[0] + half, next_pt[1] + half];
@@ -449,9 +451,10 @@ fn track_level(step: &LevelStep, st: &mut PointState, scratch: &mut Scratch) {
     finish(out, status, error)
 }
 
-/// [`template`]: the SSE2 kernel on x86-64 (baseline there), else the scalar one.
+/// [`template`]: the AVX2 kernel when `AVX2` (the caller checked the CPU), else the SSE2 one on
+/// x86-64 (baseline there), else the scalar one.
 #[inline(always)]
-fn template_any(
+fn template_any<const AVX2: bool>(
     lvl: &Level,
     ix: i32,
     iy: i32,
@@ -461,6 +464,11 @@ fn template_any(
 ) -> [f32; 3] {
     #[cfg(target_arch = "x86_64")]
     {
+        if AVX2 {
+            // SAFETY: `AVX2` is set only in `track_level_avx2`, called once the CPU was found
+            // to support AVX2.
+            return unsafe { avx2::template(lvl, ix, iy, w, win, s) };
+        }
         // SAFETY: SSE2 is part of the x86-64 baseline.
         unsafe { sse2::template(lvl, ix, iy, w, win, s) }
     }
@@ -470,9 +478,10 @@ fn template_any(
     }
 }
 
-/// [`mismatch`]: the SSE2 kernel on x86-64 (baseline there), else the scalar one.
+/// [`mismatch`]: the AVX2 kernel when `AVX2` (the caller checked the CPU), else the SSE2 one on
+/// x86-64 (baseline there), else the scalar one.
 #[inline(always)]
-fn mismatch_any(
+fn mismatch_any<const AVX2: bool>(
     lvl: &Level,
     jx: i32,
     jy: i32,
@@ -482,6 +491,10 @@ fn mismatch_any(
 ) -> [f32; 2] {
     #[cfg(target_arch = "x86_64")]
     {
+        if AVX2 {
+            // SAFETY: as in `template_any`.
+            return unsafe { avx2::mismatch(lvl, jx, jy, w, win, s) };
+        }
         // SAFETY: SSE2 is part of the x86-64 baseline.
         unsafe { sse2::mismatch(lvl, jx, jy, w, win, s) }
     }
@@ -719,15 +732,18 @@ mod tests {
         }
     }
 
-    /// The SSE2 patch loops give the scalar loops' bits (template sums, patches, mismatch and error) for
-    /// windows with and without a tail past the last multiple of eight.
+    /// The SSE2 patch loops, and the AVX2 ones when the CPU has AVX2, give the scalar loops' bits
+    /// (template sums, patches, mismatch and error) for windows with and without a tail past the
+    /// last multiple of eight or sixteen.
     #[cfg(target_arch = "x86_64")]
     #[test]
     fn sse2_patch_loops_match_the_scalar_ones() {
         use rand::{Rng, SeedableRng};
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
         let img = GrayU8::from_fn(97, 83, |_, _| rng.random::<u8>());
-        for win in [8usize, 13, 21, 24] {
+        let avx2 = std::arch::is_x86_feature_detected!("avx2");
+        let mut checked_avx2 = 0;
+        for win in [8usize, 13, 16, 21, 24, 31, 40] {
             let pyr = Pyramid::build(
                 &img,
                 &PyramidParams {
@@ -737,7 +753,7 @@ mod tests {
             )
             .unwrap();
             let lvl = &pyr.levels()[0];
-            let (mut a, mut b) = (Scratch::new(win), Scratch::new(win));
+            let (mut a, mut b, mut c) = (Scratch::new(win), Scratch::new(win), Scratch::new(win));
             for _ in 0..50 {
                 let w = weights(rng.random::<f32>(), rng.random::<f32>());
                 let (ix, iy) = (
@@ -762,7 +778,24 @@ mod tests {
                 // SAFETY: as above.
                 let eb = unsafe { sse2::patch_error(lvl, jx, jy, w, win, &b) };
                 assert_eq!(ea.to_bits(), eb.to_bits(), "win {win}");
+                if avx2 {
+                    let ga = template(lvl, ix, iy, w, win, &mut a);
+                    // SAFETY: the CPU supports AVX2 (checked above).
+                    let gc = unsafe { avx2::template(lvl, ix, iy, w, win, &mut c) };
+                    assert_eq!(ga.map(f32::to_bits), gc.map(f32::to_bits), "avx2 win {win}");
+                    assert_eq!((&a.intensity, &a.deriv), (&c.intensity, &c.deriv));
+                    let ma = mismatch(lvl, jx, jy, w, win, &mut a);
+                    // SAFETY: as above.
+                    let mc = unsafe { avx2::mismatch(lvl, jx, jy, w, win, &mut c) };
+                    assert_eq!(ma.map(f32::to_bits), mc.map(f32::to_bits), "avx2 win {win}");
+                    checked_avx2 += 1;
+                }
             }
+        }
+        if avx2 {
+            println!("AVX2 loops checked at {checked_avx2} windows");
+        } else {
+            println!("no AVX2 on this CPU: the AVX2 loops were not checked");
         }
     }
 

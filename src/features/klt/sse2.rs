@@ -14,13 +14,13 @@ use super::{FLT_SCALE, Scratch, W_BITS, bilinear, padded_index};
 /// Rows ahead whose samples the patch loops ask the cache for: a window's rows are a stride
 /// apart (a different page each at full resolution), and the loads of a few rows ahead are what
 /// the out-of-order core would otherwise wait for.
-const PREFETCH_ROWS: usize = 4;
+pub(super) const PREFETCH_ROWS: usize = 4;
 
 /// Asks for the cache lines of `data` (first and last byte; the patch rows span at most three
 /// lines) ahead of their use. A hint only: no effect on results.
 #[inline]
 #[target_feature(enable = "sse2")]
-fn prefetch<T>(data: &[T]) {
+pub(super) fn prefetch<T>(data: &[T]) {
     let (first, last) = (
         data.as_ptr() as *const i8,
         data.as_ptr_range().end as *const i8,
@@ -37,7 +37,7 @@ fn prefetch<T>(data: &[T]) {
 /// The 14-bit weights as two `pmaddwd` operands: (w00, w01) and (w10, w11) in every 32-bit lane.
 #[inline]
 #[target_feature(enable = "sse2")]
-fn weight_pairs(w: [i32; 4]) -> (__m128i, __m128i) {
+pub(super) fn weight_pairs(w: [i32; 4]) -> (__m128i, __m128i) {
     (
         _mm_set1_epi32((w[0] & 0xffff) | (w[1] << 16)),
         _mm_set1_epi32((w[2] & 0xffff) | (w[3] << 16)),
@@ -49,7 +49,7 @@ fn weight_pairs(w: [i32; 4]) -> (__m128i, __m128i) {
 /// SAFETY (caller): `r0` and `r1` each point at 9 readable bytes.
 #[inline]
 #[target_feature(enable = "sse2")]
-unsafe fn taps_u8(
+pub(super) unsafe fn taps_u8(
     r0: *const u8,
     r1: *const u8,
     qw: (__m128i, __m128i),
