@@ -51,7 +51,7 @@ use nalgebra::{Matrix3, Vector3};
 use rayon::prelude::*;
 
 use super::FeatureError;
-use super::pyramid::{Level, Pyramid};
+use super::pyramid::{Level, Pyramid, scharr_row};
 
 #[cfg(target_arch = "x86_64")]
 mod avx2;
@@ -258,13 +258,17 @@ fn run(
         .collect();
     for level in (0..=max_level).rev() {
         let (li, lj) = (&prev.levels()[level], &next.levels()[level]);
-        li.deriv();
+        let patch = patch_derivatives(points.len(), li, win);
+        if !patch {
+            li.deriv();
+        }
         let step = LevelStep {
             li,
             lj,
             level,
             max_level,
             params,
+            patch,
         };
         states
             .par_iter_mut()
@@ -292,6 +296,8 @@ struct LevelStep<'a> {
     level: usize,
     max_level: usize,
     params: &'a KltParams,
+    /// Differentiate each window rather than the level ([`patch_derivatives`]).
+    patch: bool,
 }
 
 impl LevelStep<'_> {
@@ -324,6 +330,11 @@ struct Scratch {
     deriv: Vec<i16>,
     /// One row of It = J − I.
     diff: Vec<i32>,
+    /// The level's Scharr pairs under one window, `(window + 1)²` pixels (see [`deriv_patch`]).
+    patch: Vec<i16>,
+    /// Vertical-pass rows for [`deriv_patch`], `window + 3` each.
+    smooth: Vec<i16>,
+    vdiff: Vec<i16>,
 }
 
 impl Scratch {
@@ -332,7 +343,71 @@ impl Scratch {
             intensity: vec![0; win * win],
             deriv: vec![0; 2 * win * win],
             diff: vec![0; win],
+            patch: vec![0; 2 * (win + 1) * (win + 1)],
+            smooth: vec![0; win + 3],
+            vdiff: vec![0; win + 3],
         }
+    }
+}
+
+/// Where the template loops read the interleaved Scharr pairs of the window whose top-left is
+/// (ix, iy): window row y starts at pair `base + y·stride` of `data`. Either the level's own
+/// derivatives ([`Level::deriv`], `base` the padded index of (ix, iy), `stride` the level's) or a
+/// [`deriv_patch`] of just the window (`base` 0, `stride` window + 1).
+#[derive(Clone, Copy)]
+struct DerivRows<'a> {
+    data: &'a [i16],
+    base: usize,
+    stride: usize,
+}
+
+/// Whether the tracker differentiates only the windows it reads ([`deriv_patch`], per point)
+/// rather than the whole level ([`Level::deriv`]): when the points' windows cover well under
+/// half the level — at full resolution with a few hundred points. The values are the same
+/// either way (the same integer Scharr pair of the same samples), so this changes no result,
+/// only the work: 300 windows of 25² pixels against a 1024² level.
+fn patch_derivatives(points: usize, level: &Level, win: usize) -> bool {
+    2 * points * (win + 1) * (win + 1) < level.width() * level.height()
+}
+
+/// The Scharr pairs of `lvl` at the `(win + 1)²` pixels (ix … ix + win, iy … iy + win) into
+/// `s.patch` (row stride `win + 1` pairs), as [`Level::deriv`] holds them there: the pair of
+/// [`super::pyramid`] for a pixel of the image (its neighbours read from the reflected border),
+/// zero outside it (`BORDER_CONSTANT`).
+#[inline(always)]
+fn deriv_patch(lvl: &Level, ix: i32, iy: i32, win: usize, s: &mut Scratch) {
+    let n = win + 1;
+    let (w, h, b, stride) = (
+        lvl.width() as i32,
+        lvl.height() as i32,
+        lvl.border() as i32,
+        lvl.stride(),
+    );
+    let img = lvl.padded();
+    // Columns of the window inside the image: x0 … x1 − 1.
+    let (x0, x1) = (ix.max(0), (ix + n as i32).min(w));
+    let patch = &mut s.patch[..2 * n * n];
+    for (r, out) in patch.chunks_exact_mut(2 * n).enumerate() {
+        let y = iy + r as i32;
+        if y < 0 || y >= h || x0 >= x1 {
+            out.fill(0);
+            continue;
+        }
+        let (c0, c1) = ((x0 - ix) as usize, (x1 - ix) as usize);
+        out[..2 * c0].fill(0);
+        out[2 * c1..].fill(0);
+        let m = c1 - c0;
+        // Samples x0 − 1 … x1 of rows y − 1, y, y + 1: inside the padded image (border ≥ 1).
+        let row = |yy: i32| {
+            let start = (yy + b) as usize * stride + (x0 + b - 1) as usize;
+            &img[start..start + m + 2]
+        };
+        scharr_row(
+            [row(y - 1), row(y), row(y + 1)],
+            &mut s.smooth[..m + 2],
+            &mut s.vdiff[..m + 2],
+            &mut out[2 * c0..2 * c1],
+        );
     }
 }
 
@@ -399,7 +474,25 @@ fn track_level<const AVX2: bool>(step: &LevelStep, st: &mut PointState, scratch:
         return finish(out, status, error);
     }
     let w = weights(prev_pt[0] - ix as f32, prev_pt[1] - iy as f32);
-    let [a11, a12, a22] = template_any::<AVX2>(li, ix, iy, w, win, scratch);
+    let [a11, a12, a22] = if step.patch {
+        deriv_patch(li, ix, iy, win, scratch);
+        let patch = std::mem::take(&mut scratch.patch);
+        let d = DerivRows {
+            data: &patch,
+            base: 0,
+            stride: win + 1,
+        };
+        let g = template_any::<AVX2>(li, d, ix, iy, w, win, scratch);
+        scratch.patch = patch;
+        g
+    } else {
+        let d = DerivRows {
+            data: li.deriv(),
+            base: padded_index(li, ix, iy),
+            stride: li.stride(),
+        };
+        template_any::<AVX2>(li, d, ix, iy, w, win, scratch)
+    };
     let d = a11 * a22 - a12 * a12;
     let eig =
         (a22 + a11 - ((a11 - a22) * (a11 - a22) + 4.0 * a12 * a12).sqrt()) / (2 * win * win) as f32;
@@ -456,6 +549,7 @@ fn track_level<const AVX2: bool>(step: &LevelStep, st: &mut PointState, scratch:
 #[inline(always)]
 fn template_any<const AVX2: bool>(
     lvl: &Level,
+    d: DerivRows,
     ix: i32,
     iy: i32,
     w: [i32; 4],
@@ -467,14 +561,14 @@ fn template_any<const AVX2: bool>(
         if AVX2 {
             // SAFETY: `AVX2` is set only in `track_level_avx2`, called once the CPU was found
             // to support AVX2.
-            return unsafe { avx2::template(lvl, ix, iy, w, win, s) };
+            return unsafe { avx2::template(lvl, d, ix, iy, w, win, s) };
         }
         // SAFETY: SSE2 is part of the x86-64 baseline.
-        unsafe { sse2::template(lvl, ix, iy, w, win, s) }
+        unsafe { sse2::template(lvl, d, ix, iy, w, win, s) }
     }
     #[cfg(not(target_arch = "x86_64"))]
     {
-        template(lvl, ix, iy, w, win, s)
+        template(lvl, d, ix, iy, w, win, s)
     }
 }
 
@@ -507,21 +601,35 @@ fn mismatch_any<const AVX2: bool>(
 /// Fills the template patch and returns (G₁₁, G₁₂, G₂₂) scaled by 2⁻²⁰, in OpenCV's sum order.
 #[cfg_attr(target_arch = "x86_64", allow(dead_code))]
 #[inline(always)]
-fn template(lvl: &Level, ix: i32, iy: i32, w: [i32; 4], win: usize, s: &mut Scratch) -> [f32; 3] {
-    let (img, der, stride) = (lvl.padded(), lvl.deriv(), lvl.stride());
+fn template(
+    lvl: &Level,
+    d: DerivRows,
+    ix: i32,
+    iy: i32,
+    w: [i32; 4],
+    win: usize,
+    s: &mut Scratch,
+) -> [f32; 3] {
+    let (img, stride) = (lvl.padded(), lvl.stride());
+    let DerivRows {
+        data: der,
+        base: dbase,
+        stride: dstride,
+    } = d;
     let base = padded_index(lvl, ix, iy);
     let vec_end = win / 8 * 8;
     let (mut l11, mut l12, mut l22) = ([0f32; 4], [0f32; 4], [0f32; 4]);
     let (mut t11, mut t12, mut t22) = (0f32, 0f32, 0f32);
     for y in 0..win {
         let row = base + y * stride;
+        let drow = dbase + y * dstride;
         let (r0, r1) = (
             &img[row..row + win + 1],
             &img[row + stride..row + stride + win + 1],
         );
         let (d0, d1) = (
-            &der[2 * row..2 * (row + win + 1)],
-            &der[2 * (row + stride)..2 * (row + stride + win + 1)],
+            &der[2 * drow..2 * (drow + win + 1)],
+            &der[2 * (drow + dstride)..2 * (drow + dstride + win + 1)],
         );
         let ival = &mut s.intensity[y * win..(y + 1) * win];
         for (x, v) in ival.iter_mut().enumerate() {
@@ -734,7 +842,9 @@ mod tests {
 
     /// The SSE2 patch loops, and the AVX2 ones when the CPU has AVX2, give the scalar loops' bits
     /// (template sums, patches, mismatch and error) for windows with and without a tail past the
-    /// last multiple of eight or sixteen.
+    /// last multiple of eight or sixteen; a window's own derivatives ([`deriv_patch`]) are the
+    /// level's, and give the same template sums, for windows inside, across and outside the
+    /// image's edges.
     #[cfg(target_arch = "x86_64")]
     #[test]
     fn sse2_patch_loops_match_the_scalar_ones() {
@@ -760,11 +870,38 @@ mod tests {
                     rng.random_range(-(win as i32)..97),
                     rng.random_range(-(win as i32)..83),
                 );
-                let ga = template(lvl, ix, iy, w, win, &mut a);
+                let d = DerivRows {
+                    data: lvl.deriv(),
+                    base: padded_index(lvl, ix, iy),
+                    stride: lvl.stride(),
+                };
+                let ga = template(lvl, d, ix, iy, w, win, &mut a);
                 // SAFETY: SSE2 is part of the x86-64 baseline.
-                let gb = unsafe { sse2::template(lvl, ix, iy, w, win, &mut b) };
+                let gb = unsafe { sse2::template(lvl, d, ix, iy, w, win, &mut b) };
                 assert_eq!(ga.map(f32::to_bits), gb.map(f32::to_bits), "win {win}");
                 assert_eq!((&a.intensity, &a.deriv), (&b.intensity, &b.deriv));
+                // The window's own derivatives are the level's, so the sums are the same.
+                deriv_patch(lvl, ix, iy, win, &mut b);
+                for r in 0..=win {
+                    let at = 2 * padded_index(lvl, ix, iy + r as i32);
+                    let want = &lvl.deriv()[at..at + 2 * (win + 1)];
+                    let got = &b.patch[2 * r * (win + 1)..2 * (r + 1) * (win + 1)];
+                    assert_eq!(got, want, "win {win}, ({ix}, {iy}), row {r}");
+                }
+                let patch = std::mem::take(&mut b.patch);
+                let dp = DerivRows {
+                    data: &patch,
+                    base: 0,
+                    stride: win + 1,
+                };
+                // SAFETY: as above.
+                let gp = unsafe { sse2::template(lvl, dp, ix, iy, w, win, &mut b) };
+                assert_eq!(
+                    ga.map(f32::to_bits),
+                    gp.map(f32::to_bits),
+                    "patch, win {win}"
+                );
+                b.patch = patch;
                 let w = weights(rng.random::<f32>(), rng.random::<f32>());
                 let (jx, jy) = (
                     rng.random_range(-(win as i32)..97),
@@ -779,9 +916,9 @@ mod tests {
                 let eb = unsafe { sse2::patch_error(lvl, jx, jy, w, win, &b) };
                 assert_eq!(ea.to_bits(), eb.to_bits(), "win {win}");
                 if avx2 {
-                    let ga = template(lvl, ix, iy, w, win, &mut a);
+                    let ga = template(lvl, d, ix, iy, w, win, &mut a);
                     // SAFETY: the CPU supports AVX2 (checked above).
-                    let gc = unsafe { avx2::template(lvl, ix, iy, w, win, &mut c) };
+                    let gc = unsafe { avx2::template(lvl, d, ix, iy, w, win, &mut c) };
                     assert_eq!(ga.map(f32::to_bits), gc.map(f32::to_bits), "avx2 win {win}");
                     assert_eq!((&a.intensity, &a.deriv), (&c.intensity, &c.deriv));
                     let ma = mismatch(lvl, jx, jy, w, win, &mut a);

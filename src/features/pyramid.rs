@@ -708,7 +708,7 @@ fn scharr_rows<S: ExtRows>(src: &S, dst: &mut [i16], dst_stride: usize) {
 /// The Scharr pair of one row from its rows above, at and below (columns −1…w, `w + 2` samples
 /// each), `smooth` and `diff` scratch of `w + 2`, into `out` (2·w values, interleaved).
 #[inline(always)]
-fn scharr_row(r: [&[u8]; 3], smooth: &mut [i16], diff: &mut [i16], out: &mut [i16]) {
+pub(super) fn scharr_row(r: [&[u8]; 3], smooth: &mut [i16], diff: &mut [i16], out: &mut [i16]) {
     let n = smooth.len();
     let w = n - 2;
     let (up, mid, down) = (&r[0][..n], &r[1][..n], &r[2][..n]);

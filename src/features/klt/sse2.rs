@@ -9,7 +9,7 @@
 use std::arch::x86_64::*;
 
 use super::super::pyramid::Level;
-use super::{FLT_SCALE, Scratch, W_BITS, bilinear, padded_index};
+use super::{DerivRows, FLT_SCALE, Scratch, W_BITS, bilinear, padded_index};
 
 /// Rows ahead whose samples the patch loops ask the cache for: a window's rows are a stride
 /// apart (a different page each at full resolution), and the loads of a few rows ahead are what
@@ -123,13 +123,19 @@ fn lanes(v: __m128) -> [f32; 4] {
 #[target_feature(enable = "sse2")]
 pub(super) fn template(
     lvl: &Level,
+    d: DerivRows,
     ix: i32,
     iy: i32,
     w: [i32; 4],
     win: usize,
     s: &mut Scratch,
 ) -> [f32; 3] {
-    let (img, der, stride) = (lvl.padded(), lvl.deriv(), lvl.stride());
+    let (img, stride) = (lvl.padded(), lvl.stride());
+    let DerivRows {
+        data: der,
+        base: dbase,
+        stride: dstride,
+    } = d;
     let base = padded_index(lvl, ix, iy);
     let vec_end = win / 8 * 8;
     let qw = weight_pairs(w);
@@ -138,26 +144,29 @@ pub(super) fn template(
     for k in 0..=PREFETCH_ROWS.min(win) {
         let ahead = base + k * stride;
         prefetch(&img[ahead..ahead + win + 1]);
-        prefetch(&der[2 * ahead..2 * (ahead + win + 1)]);
+        let dahead = dbase + k * dstride;
+        prefetch(&der[2 * dahead..2 * (dahead + win + 1)]);
     }
     let (mut l11, mut l12, mut l22) = (_mm_setzero_ps(), _mm_setzero_ps(), _mm_setzero_ps());
     let (mut t11, mut t12, mut t22) = (0f32, 0f32, 0f32);
     for y in 0..win {
         let row = base + y * stride;
+        let drow = dbase + y * dstride;
         let (r0, r1) = (
             &img[row..row + win + 1],
             &img[row + stride..row + stride + win + 1],
         );
         let (d0, d1) = (
-            &der[2 * row..2 * (row + win + 1)],
-            &der[2 * (row + stride)..2 * (row + stride + win + 1)],
+            &der[2 * drow..2 * (drow + win + 1)],
+            &der[2 * (drow + dstride)..2 * (drow + dstride + win + 1)],
         );
         let ival = &mut s.intensity[y * win..(y + 1) * win];
         let dval = &mut s.deriv[2 * y * win..2 * (y + 1) * win];
         if y + PREFETCH_ROWS < win {
             let ahead = row + PREFETCH_ROWS * stride;
             prefetch(&img[ahead + stride..ahead + stride + win + 1]);
-            prefetch(&der[2 * (ahead + stride)..2 * (ahead + stride + win + 1)]);
+            let dahead = drow + (PREFETCH_ROWS + 1) * dstride;
+            prefetch(&der[2 * dahead..2 * (dahead + win + 1)]);
         }
         for x in (0..vec_end).step_by(8) {
             // SAFETY: x + 8 ≤ win, so the byte loads end at x + 9 ≤ win + 1 = r0.len() = r1.len(),
