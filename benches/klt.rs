@@ -13,20 +13,36 @@
 //! single-thread variants that time spent waiting for a core does not inflate (the 2-thread
 //! variants then report total work, not latency).
 //!
-//! Measured (2026-12-13, 2-core Xeon shared with other jobs at a load of ~10; mean of criterion's
-//! estimate, vistir / OpenCV 4.6):
+//! `vistir_*_reuse_buffers` is a tracker fed frame after frame: both pyramids rebuilt into the
+//! storage of the last call (`Pyramid::rebuild`), so nothing large is allocated; OpenCV's
+//! `opencv_*_reuse_buffers` likewise builds both pyramids with `buildOpticalFlowPyramid` into
+//! vectors kept from the last call (it reuses a level's `Mat` of the same size), and
+//! `_reuse_buffers_derivs` keeps the first pyramid's derivatives too (see the comment there).
+//! `_reuse_prev` keeps only the previous frame's pyramid, as Kimera does, built untimed.
+//!
+//! Measured (2026-12-13, 2-core Xeon shared with other jobs; load average 4.3–8.5; median over
+//! repeated runs of criterion's mean estimate, vistir / OpenCV 4.6, the ratio's spread over the
+//! runs in brackets):
 //!
 //! | bench | CPU time, 1 thread | CPU time, 2 threads (total) | wall, 1 thread | wall, 2 threads |
 //! |---|---|---|---|---|
-//! | GFTT + cornerSubPix | 40.6 / 55.5 ms (0.73×) | 41.0 / 55.1 ms (0.74×) | 89 / 329 ms | 85 / 345 ms |
-//! | KLT, both pyramids | 4.86 / 5.61 ms (0.87×) | 5.21 / 6.28 ms (0.83×) | 29 / 47 ms | 23 / 41 ms |
-//! | KLT, previous pyramid kept | 4.29 / 5.53 ms (0.78×) | 4.30 / 4.91 ms (0.88×) | 14 / 38 ms | 16 / 37 ms |
+//! | KLT, both pyramids (5 / 3 CPU runs, 3 / 2 wall) | 3.18 / 5.28 ms, 0.65× [0.43–0.69] | 3.73 / 5.37 ms, 0.69× [0.61–0.74] | 5.0 / 11.0 ms, 0.46× [0.44–0.56] | 5.5 / 11.0 ms, 0.50× [0.42–0.58] |
+//! | KLT, previous pyramid kept (3 / 2 runs) | 2.90 / 5.16 ms, 0.63× [0.56–0.73] | 3.03 / 5.25 ms, 0.58× [0.43–0.64] | 4.8 / 8.0 ms, 0.60× [0.52–0.67] | 4.4 / 8.5 ms, 0.51× [0.51–0.52] |
+//! | KLT, all storage kept, OpenCV without kept derivatives (2 / 1 runs) | 4.04 / 5.28 ms, 0.77× [0.63–0.92] | 3.54 / 6.15 ms, 0.58× [0.55–0.61] | 3.0 / 7.7 ms, 0.39× | 4.6 / 7.6 ms, 0.60× |
+//! | KLT, all storage kept, OpenCV with kept derivatives (2 / 1 runs) | 4.04 / 5.80 ms, 0.70× [0.69–0.71] | 3.54 / 6.15 ms, 0.58× [0.55–0.60] | 3.0 / 5.6 ms, 0.54× | 4.6 / 5.2 ms, 0.88× |
+//! | GFTT + cornerSubPix (earlier session, load ~10) | 40.6 / 55.5 ms (0.73×) | 41.0 / 55.1 ms (0.74×) | 89 / 329 ms | 85 / 345 ms |
 //!
-//! vistir's KLT parts (CPU, 1 thread): both pyramids with the first one's derivatives 1.6 ms,
-//! tracking 2.9 ms. Repeated CPU-time runs moved the ratios by about ±15 % (the full KLT call
-//! 0.83×–1.08×); the wall-clock figures are dominated by waiting for a core and only bound the
-//! comparison. Before this work (main, wall clock on a quieter machine): GFTT 54 vs 34 ms (1.6×),
-//! KLT 16.7 vs 3.9 ms (4.3×).
+//! vistir's KLT parts (CPU, 1 thread, 3 runs): tracking 2.19 ms [2.15–3.85]; both pyramids with
+//! every level of the first differentiated 1.83 ms [1.43–2.14] (the tracker itself no longer
+//! differentiates the full-resolution level, see `src/features/klt.rs`). The same session's runs
+//! of the code before this round: the full call 0.77× [0.71–0.84] (4.03 / 5.24 ms), tracking
+//! 2.75 ms. Storage reuse did not measurably change vistir's time here: the allocator hands
+//! back the blocks just freed, so a fresh build takes no page faults in the steady state
+//! (`perf stat -e page-faults` counts the same ~12 000 for 1 s and 6 s of benchmarking), and
+//! what the runs scatter by (±15–30 % between runs of one function) is the machine's load,
+//! which also hits OpenCV: its worst run is what drove the low end of the ratios. Before the
+//! first speed work (main, wall clock on a quieter machine): GFTT 54 vs 34 ms (1.6×), KLT 16.7
+//! vs 3.9 ms (4.3×).
 
 mod common;
 
@@ -231,7 +247,8 @@ fn klt(c: &mut Criterion<Clock>) {
             })
         });
     }
-    // The parts: building both pyramids (with the first one's derivatives), and tracking alone.
+    // The parts: building both pyramids (with every level of the first one differentiated, as
+    // `Level::deriv` does it), and tracking alone.
     let (_, pool1) = &pools[0];
     group.bench_function("vistir_1thread_pyramids_only", |bch| {
         bch.iter(|| {
@@ -347,10 +364,12 @@ fn klt(c: &mut Criterion<Clock>) {
         }
         // OpenCV given the same storage reuse where its API allows it: both pyramids built by
         // `buildOpticalFlowPyramid` into vectors kept from the last call (it re-creates a level
-        // only when its size or type changes), the first with its derivatives (so that
-        // `calcOpticalFlowPyrLK` reads them instead of differentiating into a buffer of its
-        // own each call). Only the three small output vectors are allocated, as vistir's
-        // `Vec<Track>` is.
+        // only when its size or type changes). Two ways: without derivatives
+        // (`_reuse_buffers`; `calcOpticalFlowPyrLK` then differentiates each level of the first
+        // into a buffer it allocates per call, its only large allocation), and with the first
+        // pyramid's derivatives kept too (`_reuse_buffers_derivs`; nothing large allocated, but
+        // OpenCV then differentiates every level up front, with a `copyMakeBorder` each). Only
+        // the three small output vectors are allocated, as vistir's `Vec<Track>` is.
         let build_into = |img: &opencv::boxed_ref::BoxedRef<Mat>, pyr: &mut Vector<Mat>, deriv| {
             opencv::video::build_optical_flow_pyramid(
                 img,
@@ -386,26 +405,29 @@ fn klt(c: &mut Criterion<Clock>) {
             .expect("LK");
             next
         };
-        let (mut cv_pa, mut cv_pb) = (Vector::<Mat>::new(), Vector::<Mat>::new());
-        build_into(&cv_a, &mut cv_pa, true);
-        build_into(&cv_b, &mut cv_pb, false);
-        let theirs = track_pyr(&cv_pa, &cv_pb);
-        for (o, t) in ours.iter().zip(theirs.iter()) {
-            assert_eq!(
-                o.point,
-                [t.x, t.y],
-                "vistir and OpenCV (kept pyramids) disagree"
-            );
-        }
-        for threads in [1, 2] {
-            set_num_threads(threads).expect("set_num_threads");
-            group.bench_function(format!("opencv_{threads}thread_reuse_buffers"), |bch| {
-                bch.iter(|| {
-                    build_into(&cv_a, &mut cv_pa, true);
-                    build_into(&cv_b, &mut cv_pb, false);
-                    track_pyr(&cv_pa, &cv_pb)
-                })
-            });
+        for (suffix, derivs) in [("", false), ("_derivs", true)] {
+            let (mut cv_pa, mut cv_pb) = (Vector::<Mat>::new(), Vector::<Mat>::new());
+            build_into(&cv_a, &mut cv_pa, derivs);
+            build_into(&cv_b, &mut cv_pb, false);
+            let theirs = track_pyr(&cv_pa, &cv_pb);
+            for (o, t) in ours.iter().zip(theirs.iter()) {
+                assert_eq!(
+                    o.point,
+                    [t.x, t.y],
+                    "vistir and OpenCV (kept pyramids) disagree"
+                );
+            }
+            for threads in [1, 2] {
+                set_num_threads(threads).expect("set_num_threads");
+                let name = format!("opencv_{threads}thread_reuse_buffers{suffix}");
+                group.bench_function(name, |bch| {
+                    bch.iter(|| {
+                        build_into(&cv_a, &mut cv_pa, derivs);
+                        build_into(&cv_b, &mut cv_pb, false);
+                        track_pyr(&cv_pa, &cv_pb)
+                    })
+                });
+            }
         }
         for threads in [1, 2] {
             set_num_threads(threads).expect("set_num_threads");

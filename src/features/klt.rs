@@ -34,18 +34,26 @@
 //! (the issue asked for 0.02 px, 0.1 px, 98 %).
 //!
 //! Speed (`benches/klt.rs`: 1024×1024 noise, 300 GFTT corners, window 24, maxLevel 4, both
-//! pyramids built in the timed part as OpenCV's call does; measured as process CPU time,
-//! `VISTIR_BENCH_CPU_TIME=1`, because the shared 2-core machine ran at a load of ~10): vistir
-//! 4.86 ms against OpenCV 4.6's 5.61 ms with one thread each (0.87×; issue #5 asked ≤ 1.0×,
-//! from 4.3× before), 2-thread pools 5.21 against 6.28 ms of total CPU; keeping the previous
-//! frame's pyramid, as Kimera does (`vistir_*_reuse_prev`; OpenCV likewise given pyramids from
-//! `buildOpticalFlowPyramid`), 4.29 against 5.53 ms (0.78×). Of vistir's 4.86 ms, the pyramids
-//! and derivatives take 1.6 ms and the tracking 2.9 ms. Repeated runs moved these ratios by
-//! ±15 % (0.83×–1.08× for the full call). The tracking is fast for three reasons: the
-//! per-pixel loops are SSE2 (`klt/sse2.rs`: `pmaddwd` bilinear taps, OpenCV's f32 lane order,
-//! checked bit for bit against the scalar loops); every point is tracked at one level before
-//! the next finer one, in row order, so one level's data stays cached; and the window rows are
-//! prefetched four rows ahead (each row of a full-resolution window is on its own page).
+//! pyramids built in the timed part as OpenCV's call does; process CPU time,
+//! `VISTIR_BENCH_CPU_TIME=1`, on the shared 2-core machine at a load average of 4–8; medians
+//! over 3–5 runs, the ratio's spread over the runs in brackets): vistir 3.18 ms against OpenCV
+//! 4.6's 5.28 ms with one thread each, 0.65× [0.43–0.69] (issue #5 asked ≤ 1.0×; 4.3× before
+//! the first speed work, 0.77× [0.71–0.84] before this round); 2-thread pools 3.73 against
+//! 5.37 ms of total CPU, 0.69× [0.61–0.74]; in wall-clock time 0.46× and 0.50×. Keeping the
+//! previous frame's pyramid as Kimera does (`vistir_*_reuse_prev`, OpenCV likewise given
+//! pyramids from `buildOpticalFlowPyramid`) 0.63× and 0.58×; rebuilding both pyramids in kept
+//! storage (`vistir_*_reuse_buffers`, [`Pyramid::rebuild`], OpenCV given kept vectors)
+//! 0.58×–0.92×. Of vistir's time the tracking takes 2.2 ms. The tracking is fast because:
+//! * the per-pixel loops are SIMD — AVX2 when the CPU has it (`klt/avx2.rs`: sixteen bilinear
+//!   taps per instruction), else SSE2 (`klt/sse2.rs`: `pmaddwd` taps) — with the f32 sums in
+//!   OpenCV's lane order, checked bit for bit against the scalar loops;
+//! * at a level the points' windows cover well under half of (full resolution, with a few
+//!   hundred points) each window's own Scharr pairs are computed from the level's padded image
+//!   instead of differentiating the whole level (the same values; 300 windows of 25² pixels
+//!   against 1024², and no 4.6 MB derivative buffer to write and read back);
+//! * every point is tracked at one level before the next finer one, in row order, so one
+//!   level's data stays cached, and the window rows are prefetched four rows ahead (each row of
+//!   a full-resolution window is on its own page).
 
 use nalgebra::{Matrix3, Vector3};
 use rayon::prelude::*;

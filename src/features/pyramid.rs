@@ -23,12 +23,20 @@
 //! Agreement with OpenCV: the levels and derivatives are integer arithmetic and bit-exact by
 //! construction; `tests/klt_opencv.rs` checks the tracker that reads them.
 //!
+//! Storage: [`Pyramid::rebuild`] makes a pyramid that of a new image in the buffers it already
+//! has (the levels' images and, once [`Level::deriv`] is next called, the derivatives' buffers),
+//! bit for bit what [`Pyramid::build`] gives; a tracker that recycles the pyramid it no longer
+//! needs (as `slam::frontend` does) allocates nothing per frame once its pyramids exist.
+//!
 //! Speed: each level k + 1 is written straight into its padded buffer from level k's padded
 //! rows (the vertical [1 4 6 4 1] first, then the even columns in SSE2 — the 5×5 sum is exact,
-//! so the order of the passes changes nothing), every buffer is built row by row with each row
-//! zeroed in cache just before it is written, and the horizontal Scharr pass is SSE2. Both
-//! pyramids of a 1024×1024 pair plus the first one's derivatives take 1.8 ms of CPU
-//! (`benches/klt.rs`, `vistir_1thread_pyramids_only`).
+//! so the order of the passes changes nothing); a fresh buffer is built row by row with each row
+//! zeroed in cache just before it is written, a rebuilt one is overwritten in place; the
+//! horizontal Scharr pass is SSE2. Both pyramids of a 1024×1024 pair plus every level of the
+//! first one differentiated take 1.83 ms of CPU (median of 3 runs, 1.43–2.14 ms, load 7–8;
+//! `benches/klt.rs`, `vistir_1thread_pyramids_only`). Rebuilding in place did not measure
+//! faster than building afresh there (the allocator returns the blocks just freed, without
+//! page faults); it spares the allocations, not measurable time.
 
 use std::mem::MaybeUninit;
 use std::sync::{Mutex, OnceLock};
