@@ -34,25 +34,35 @@
 //! (the issue asked for 0.02 px, 0.1 px, 98 %).
 //!
 //! Speed (`benches/klt.rs`: 1024×1024 noise, 300 GFTT corners, window 24, maxLevel 4, both
-//! pyramids built in the timed part as OpenCV's call does; measured as process CPU time,
-//! `VISTIR_BENCH_CPU_TIME=1`, because the shared 2-core machine ran at a load of ~10): vistir
-//! 4.86 ms against OpenCV 4.6's 5.61 ms with one thread each (0.87×; issue #5 asked ≤ 1.0×,
-//! from 4.3× before), 2-thread pools 5.21 against 6.28 ms of total CPU; keeping the previous
-//! frame's pyramid, as Kimera does (`vistir_*_reuse_prev`; OpenCV likewise given pyramids from
-//! `buildOpticalFlowPyramid`), 4.29 against 5.53 ms (0.78×). Of vistir's 4.86 ms, the pyramids
-//! and derivatives take 1.6 ms and the tracking 2.9 ms. Repeated runs moved these ratios by
-//! ±15 % (0.83×–1.08× for the full call). The tracking is fast for three reasons: the
-//! per-pixel loops are SSE2 (`klt/sse2.rs`: `pmaddwd` bilinear taps, OpenCV's f32 lane order,
-//! checked bit for bit against the scalar loops); every point is tracked at one level before
-//! the next finer one, in row order, so one level's data stays cached; and the window rows are
-//! prefetched four rows ahead (each row of a full-resolution window is on its own page).
+//! pyramids built in the timed part as OpenCV's call does; process CPU time,
+//! `VISTIR_BENCH_CPU_TIME=1`, on the shared 2-core machine at a load average of 4–8; medians
+//! over 3–5 runs, the ratio's spread over the runs in brackets): vistir 3.18 ms against OpenCV
+//! 4.6's 5.28 ms with one thread each, 0.65× [0.43–0.69] (issue #5 asked ≤ 1.0×; 4.3× before
+//! the first speed work, 0.77× [0.71–0.84] before this round); 2-thread pools 3.73 against
+//! 5.37 ms of total CPU, 0.69× [0.61–0.74]; in wall-clock time 0.46× and 0.50×. Keeping the
+//! previous frame's pyramid as Kimera does (`vistir_*_reuse_prev`, OpenCV likewise given
+//! pyramids from `buildOpticalFlowPyramid`) 0.63× and 0.58×; rebuilding both pyramids in kept
+//! storage (`vistir_*_reuse_buffers`, [`Pyramid::rebuild`], OpenCV given kept vectors)
+//! 0.58×–0.92×. Of vistir's time the tracking takes 2.2 ms. The tracking is fast because:
+//! * the per-pixel loops are SIMD — AVX2 when the CPU has it (`klt/avx2.rs`: sixteen bilinear
+//!   taps per instruction), else SSE2 (`klt/sse2.rs`: `pmaddwd` taps) — with the f32 sums in
+//!   OpenCV's lane order, checked bit for bit against the scalar loops;
+//! * at a level the points' windows cover well under half of (full resolution, with a few
+//!   hundred points) each window's own Scharr pairs are computed from the level's padded image
+//!   instead of differentiating the whole level (the same values; 300 windows of 25² pixels
+//!   against 1024², and no 4.6 MB derivative buffer to write and read back);
+//! * every point is tracked at one level before the next finer one, in row order, so one
+//!   level's data stays cached, and the window rows are prefetched four rows ahead (each row of
+//!   a full-resolution window is on its own page).
 
 use nalgebra::{Matrix3, Vector3};
 use rayon::prelude::*;
 
 use super::FeatureError;
-use super::pyramid::{Level, Pyramid};
+use super::pyramid::{Level, Pyramid, scharr_row};
 
+#[cfg(target_arch = "x86_64")]
+mod avx2;
 #[cfg(target_arch = "x86_64")]
 mod sse2;
 
@@ -256,13 +266,17 @@ fn run(
         .collect();
     for level in (0..=max_level).rev() {
         let (li, lj) = (&prev.levels()[level], &next.levels()[level]);
-        li.deriv();
+        let patch = patch_derivatives(points.len(), li, win);
+        if !patch {
+            li.deriv();
+        }
         let step = LevelStep {
             li,
             lj,
             level,
             max_level,
             params,
+            patch,
         };
         states
             .par_iter_mut()
@@ -290,6 +304,8 @@ struct LevelStep<'a> {
     level: usize,
     max_level: usize,
     params: &'a KltParams,
+    /// Differentiate each window rather than the level ([`patch_derivatives`]).
+    patch: bool,
 }
 
 impl LevelStep<'_> {
@@ -306,14 +322,14 @@ impl LevelStep<'_> {
                 return unsafe { track_level_avx2(self, st, scratch) };
             }
         }
-        track_level(self, st, scratch)
+        track_level::<false>(self, st, scratch)
     }
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
 unsafe fn track_level_avx2(step: &LevelStep, st: &mut PointState, scratch: &mut Scratch) {
-    track_level(step, st, scratch)
+    track_level::<true>(step, st, scratch)
 }
 
 /// The template patch of one point at one level (OpenCV's `IWinBuf`, `derivIWinBuf`).
@@ -322,6 +338,11 @@ struct Scratch {
     deriv: Vec<i16>,
     /// One row of It = J − I.
     diff: Vec<i32>,
+    /// The level's Scharr pairs under one window, `(window + 1)²` pixels (see [`deriv_patch`]).
+    patch: Vec<i16>,
+    /// Vertical-pass rows for [`deriv_patch`], `window + 3` each.
+    smooth: Vec<i16>,
+    vdiff: Vec<i16>,
 }
 
 impl Scratch {
@@ -330,7 +351,71 @@ impl Scratch {
             intensity: vec![0; win * win],
             deriv: vec![0; 2 * win * win],
             diff: vec![0; win],
+            patch: vec![0; 2 * (win + 1) * (win + 1)],
+            smooth: vec![0; win + 3],
+            vdiff: vec![0; win + 3],
         }
+    }
+}
+
+/// Where the template loops read the interleaved Scharr pairs of the window whose top-left is
+/// (ix, iy): window row y starts at pair `base + y·stride` of `data`. Either the level's own
+/// derivatives ([`Level::deriv`], `base` the padded index of (ix, iy), `stride` the level's) or a
+/// [`deriv_patch`] of just the window (`base` 0, `stride` window + 1).
+#[derive(Clone, Copy)]
+struct DerivRows<'a> {
+    data: &'a [i16],
+    base: usize,
+    stride: usize,
+}
+
+/// Whether the tracker differentiates only the windows it reads ([`deriv_patch`], per point)
+/// rather than the whole level ([`Level::deriv`]): when the points' windows cover well under
+/// half the level — at full resolution with a few hundred points. The values are the same
+/// either way (the same integer Scharr pair of the same samples), so this changes no result,
+/// only the work: 300 windows of 25² pixels against a 1024² level.
+fn patch_derivatives(points: usize, level: &Level, win: usize) -> bool {
+    2 * points * (win + 1) * (win + 1) < level.width() * level.height()
+}
+
+/// The Scharr pairs of `lvl` at the `(win + 1)²` pixels (ix … ix + win, iy … iy + win) into
+/// `s.patch` (row stride `win + 1` pairs), as [`Level::deriv`] holds them there: the pair of
+/// [`super::pyramid`] for a pixel of the image (its neighbours read from the reflected border),
+/// zero outside it (`BORDER_CONSTANT`).
+#[inline(always)]
+fn deriv_patch(lvl: &Level, ix: i32, iy: i32, win: usize, s: &mut Scratch) {
+    let n = win + 1;
+    let (w, h, b, stride) = (
+        lvl.width() as i32,
+        lvl.height() as i32,
+        lvl.border() as i32,
+        lvl.stride(),
+    );
+    let img = lvl.padded();
+    // Columns of the window inside the image: x0 … x1 − 1.
+    let (x0, x1) = (ix.max(0), (ix + n as i32).min(w));
+    let patch = &mut s.patch[..2 * n * n];
+    for (r, out) in patch.chunks_exact_mut(2 * n).enumerate() {
+        let y = iy + r as i32;
+        if y < 0 || y >= h || x0 >= x1 {
+            out.fill(0);
+            continue;
+        }
+        let (c0, c1) = ((x0 - ix) as usize, (x1 - ix) as usize);
+        out[..2 * c0].fill(0);
+        out[2 * c1..].fill(0);
+        let m = c1 - c0;
+        // Samples x0 − 1 … x1 of rows y − 1, y, y + 1: inside the padded image (border ≥ 1).
+        let row = |yy: i32| {
+            let start = (yy + b) as usize * stride + (x0 + b - 1) as usize;
+            &img[start..start + m + 2]
+        };
+        scharr_row(
+            [row(y - 1), row(y), row(y + 1)],
+            &mut s.smooth[..m + 2],
+            &mut s.vdiff[..m + 2],
+            &mut out[2 * c0..2 * c1],
+        );
     }
 }
 
@@ -359,7 +444,7 @@ fn padded_index(level: &Level, x: i32, y: i32) -> usize {
 /// One point at one level (the module documentation's steps), from the previous level's result
 /// in `st.track` (or the initial flow at the coarsest level).
 #[inline(always)]
-fn track_level(step: &LevelStep, st: &mut PointState, scratch: &mut Scratch) {
+fn track_level<const AVX2: bool>(step: &LevelStep, st: &mut PointState, scratch: &mut Scratch) {
     let (params, level, li, lj) = (step.params, step.level, step.li, step.lj);
     let win = params.window;
     let half = (win as f32 - 1.0) * 0.5;
@@ -397,7 +482,25 @@ fn track_level(step: &LevelStep, st: &mut PointState, scratch: &mut Scratch) {
         return finish(out, status, error);
     }
     let w = weights(prev_pt[0] - ix as f32, prev_pt[1] - iy as f32);
-    let [a11, a12, a22] = template_any(li, ix, iy, w, win, scratch);
+    let [a11, a12, a22] = if step.patch {
+        deriv_patch(li, ix, iy, win, scratch);
+        let patch = std::mem::take(&mut scratch.patch);
+        let d = DerivRows {
+            data: &patch,
+            base: 0,
+            stride: win + 1,
+        };
+        let g = template_any::<AVX2>(li, d, ix, iy, w, win, scratch);
+        scratch.patch = patch;
+        g
+    } else {
+        let d = DerivRows {
+            data: li.deriv(),
+            base: padded_index(li, ix, iy),
+            stride: li.stride(),
+        };
+        template_any::<AVX2>(li, d, ix, iy, w, win, scratch)
+    };
     let d = a11 * a22 - a12 * a12;
     let eig =
         (a22 + a11 - ((a11 - a22) * (a11 - a22) + 4.0 * a12 * a12).sqrt()) / (2 * win * win) as f32;
@@ -419,7 +522,7 @@ fn track_level(step: &LevelStep, st: &mut PointState, scratch: &mut Scratch) {
             break;
         }
         let w = weights(next_pt[0] - jx as f32, next_pt[1] - jy as f32);
-        let [b1, b2] = mismatch_any(lj, jx, jy, w, win, scratch);
+        let [b1, b2] = mismatch_any::<AVX2>(lj, jx, jy, w, win, scratch);
         let delta = [(a12 * b2 - a22 * b1) * d, (a12 * b1 - a11 * b2) * d];
         next_pt = [next_pt[0] + delta[0], next_pt[1] + delta[1]];
         out = [next_pt[0] + half, next_pt[1] + half];
@@ -449,10 +552,12 @@ fn track_level(step: &LevelStep, st: &mut PointState, scratch: &mut Scratch) {
     finish(out, status, error)
 }
 
-/// [`template`]: the SSE2 kernel on x86-64 (baseline there), else the scalar one.
+/// [`template`]: the AVX2 kernel when `AVX2` (the caller checked the CPU), else the SSE2 one on
+/// x86-64 (baseline there), else the scalar one.
 #[inline(always)]
-fn template_any(
+fn template_any<const AVX2: bool>(
     lvl: &Level,
+    d: DerivRows,
     ix: i32,
     iy: i32,
     w: [i32; 4],
@@ -461,18 +566,24 @@ fn template_any(
 ) -> [f32; 3] {
     #[cfg(target_arch = "x86_64")]
     {
+        if AVX2 {
+            // SAFETY: `AVX2` is set only in `track_level_avx2`, called once the CPU was found
+            // to support AVX2.
+            return unsafe { avx2::template(lvl, d, ix, iy, w, win, s) };
+        }
         // SAFETY: SSE2 is part of the x86-64 baseline.
-        unsafe { sse2::template(lvl, ix, iy, w, win, s) }
+        unsafe { sse2::template(lvl, d, ix, iy, w, win, s) }
     }
     #[cfg(not(target_arch = "x86_64"))]
     {
-        template(lvl, ix, iy, w, win, s)
+        template(lvl, d, ix, iy, w, win, s)
     }
 }
 
-/// [`mismatch`]: the SSE2 kernel on x86-64 (baseline there), else the scalar one.
+/// [`mismatch`]: the AVX2 kernel when `AVX2` (the caller checked the CPU), else the SSE2 one on
+/// x86-64 (baseline there), else the scalar one.
 #[inline(always)]
-fn mismatch_any(
+fn mismatch_any<const AVX2: bool>(
     lvl: &Level,
     jx: i32,
     jy: i32,
@@ -482,6 +593,10 @@ fn mismatch_any(
 ) -> [f32; 2] {
     #[cfg(target_arch = "x86_64")]
     {
+        if AVX2 {
+            // SAFETY: as in `template_any`.
+            return unsafe { avx2::mismatch(lvl, jx, jy, w, win, s) };
+        }
         // SAFETY: SSE2 is part of the x86-64 baseline.
         unsafe { sse2::mismatch(lvl, jx, jy, w, win, s) }
     }
@@ -494,21 +609,35 @@ fn mismatch_any(
 /// Fills the template patch and returns (G₁₁, G₁₂, G₂₂) scaled by 2⁻²⁰, in OpenCV's sum order.
 #[cfg_attr(target_arch = "x86_64", allow(dead_code))]
 #[inline(always)]
-fn template(lvl: &Level, ix: i32, iy: i32, w: [i32; 4], win: usize, s: &mut Scratch) -> [f32; 3] {
-    let (img, der, stride) = (lvl.padded(), lvl.deriv(), lvl.stride());
+fn template(
+    lvl: &Level,
+    d: DerivRows,
+    ix: i32,
+    iy: i32,
+    w: [i32; 4],
+    win: usize,
+    s: &mut Scratch,
+) -> [f32; 3] {
+    let (img, stride) = (lvl.padded(), lvl.stride());
+    let DerivRows {
+        data: der,
+        base: dbase,
+        stride: dstride,
+    } = d;
     let base = padded_index(lvl, ix, iy);
     let vec_end = win / 8 * 8;
     let (mut l11, mut l12, mut l22) = ([0f32; 4], [0f32; 4], [0f32; 4]);
     let (mut t11, mut t12, mut t22) = (0f32, 0f32, 0f32);
     for y in 0..win {
         let row = base + y * stride;
+        let drow = dbase + y * dstride;
         let (r0, r1) = (
             &img[row..row + win + 1],
             &img[row + stride..row + stride + win + 1],
         );
         let (d0, d1) = (
-            &der[2 * row..2 * (row + win + 1)],
-            &der[2 * (row + stride)..2 * (row + stride + win + 1)],
+            &der[2 * drow..2 * (drow + win + 1)],
+            &der[2 * (drow + dstride)..2 * (drow + dstride + win + 1)],
         );
         let ival = &mut s.intensity[y * win..(y + 1) * win];
         for (x, v) in ival.iter_mut().enumerate() {
@@ -719,15 +848,20 @@ mod tests {
         }
     }
 
-    /// The SSE2 patch loops give the scalar loops' bits (template sums, patches, mismatch and error) for
-    /// windows with and without a tail past the last multiple of eight.
+    /// The SSE2 patch loops, and the AVX2 ones when the CPU has AVX2, give the scalar loops' bits
+    /// (template sums, patches, mismatch and error) for windows with and without a tail past the
+    /// last multiple of eight or sixteen; a window's own derivatives ([`deriv_patch`]) are the
+    /// level's, and give the same template sums, for windows inside, across and outside the
+    /// image's edges.
     #[cfg(target_arch = "x86_64")]
     #[test]
     fn sse2_patch_loops_match_the_scalar_ones() {
         use rand::{Rng, SeedableRng};
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
         let img = GrayU8::from_fn(97, 83, |_, _| rng.random::<u8>());
-        for win in [8usize, 13, 21, 24] {
+        let avx2 = std::arch::is_x86_feature_detected!("avx2");
+        let mut checked_avx2 = 0;
+        for win in [8usize, 13, 16, 21, 24, 31, 40] {
             let pyr = Pyramid::build(
                 &img,
                 &PyramidParams {
@@ -737,18 +871,45 @@ mod tests {
             )
             .unwrap();
             let lvl = &pyr.levels()[0];
-            let (mut a, mut b) = (Scratch::new(win), Scratch::new(win));
+            let (mut a, mut b, mut c) = (Scratch::new(win), Scratch::new(win), Scratch::new(win));
             for _ in 0..50 {
                 let w = weights(rng.random::<f32>(), rng.random::<f32>());
                 let (ix, iy) = (
                     rng.random_range(-(win as i32)..97),
                     rng.random_range(-(win as i32)..83),
                 );
-                let ga = template(lvl, ix, iy, w, win, &mut a);
+                let d = DerivRows {
+                    data: lvl.deriv(),
+                    base: padded_index(lvl, ix, iy),
+                    stride: lvl.stride(),
+                };
+                let ga = template(lvl, d, ix, iy, w, win, &mut a);
                 // SAFETY: SSE2 is part of the x86-64 baseline.
-                let gb = unsafe { sse2::template(lvl, ix, iy, w, win, &mut b) };
+                let gb = unsafe { sse2::template(lvl, d, ix, iy, w, win, &mut b) };
                 assert_eq!(ga.map(f32::to_bits), gb.map(f32::to_bits), "win {win}");
                 assert_eq!((&a.intensity, &a.deriv), (&b.intensity, &b.deriv));
+                // The window's own derivatives are the level's, so the sums are the same.
+                deriv_patch(lvl, ix, iy, win, &mut b);
+                for r in 0..=win {
+                    let at = 2 * padded_index(lvl, ix, iy + r as i32);
+                    let want = &lvl.deriv()[at..at + 2 * (win + 1)];
+                    let got = &b.patch[2 * r * (win + 1)..2 * (r + 1) * (win + 1)];
+                    assert_eq!(got, want, "win {win}, ({ix}, {iy}), row {r}");
+                }
+                let patch = std::mem::take(&mut b.patch);
+                let dp = DerivRows {
+                    data: &patch,
+                    base: 0,
+                    stride: win + 1,
+                };
+                // SAFETY: as above.
+                let gp = unsafe { sse2::template(lvl, dp, ix, iy, w, win, &mut b) };
+                assert_eq!(
+                    ga.map(f32::to_bits),
+                    gp.map(f32::to_bits),
+                    "patch, win {win}"
+                );
+                b.patch = patch;
                 let w = weights(rng.random::<f32>(), rng.random::<f32>());
                 let (jx, jy) = (
                     rng.random_range(-(win as i32)..97),
@@ -762,7 +923,24 @@ mod tests {
                 // SAFETY: as above.
                 let eb = unsafe { sse2::patch_error(lvl, jx, jy, w, win, &b) };
                 assert_eq!(ea.to_bits(), eb.to_bits(), "win {win}");
+                if avx2 {
+                    let ga = template(lvl, d, ix, iy, w, win, &mut a);
+                    // SAFETY: the CPU supports AVX2 (checked above).
+                    let gc = unsafe { avx2::template(lvl, d, ix, iy, w, win, &mut c) };
+                    assert_eq!(ga.map(f32::to_bits), gc.map(f32::to_bits), "avx2 win {win}");
+                    assert_eq!((&a.intensity, &a.deriv), (&c.intensity, &c.deriv));
+                    let ma = mismatch(lvl, jx, jy, w, win, &mut a);
+                    // SAFETY: as above.
+                    let mc = unsafe { avx2::mismatch(lvl, jx, jy, w, win, &mut c) };
+                    assert_eq!(ma.map(f32::to_bits), mc.map(f32::to_bits), "avx2 win {win}");
+                    checked_avx2 += 1;
+                }
             }
+        }
+        if avx2 {
+            println!("AVX2 loops checked at {checked_avx2} windows");
+        } else {
+            println!("no AVX2 on this CPU: the AVX2 loops were not checked");
         }
     }
 
