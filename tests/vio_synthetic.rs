@@ -128,8 +128,9 @@ fn noise_free_short_stretch_is_within_a_centimetre() {
     );
 }
 
-/// Measured (release, 556 frames): 8.80e-3 m at most, mean 1.86e-3 m, rotation 0.022° max
-/// (mean 0.0072°), every frame tracked, 153.5 landmarks per frame.
+/// Measured (release, 556 frames): 9.23e-3 m at most, mean 3.31e-3 m, rotation 0.043° max
+/// (mean 0.016°), every frame tracked, 141.0 landmarks per frame (before the landmarks left
+/// with their oldest keyframe: 8.80e-3 m, 1.86e-3 m, 0.022°).
 #[test]
 #[ignore = "one orbit (556 frames): run with --release -- --ignored"]
 fn noise_free_orbit_is_within_a_centimetre() {
@@ -194,12 +195,20 @@ fn noisy_short_stretch_drift_is_bounded() {
 }
 
 /// Drift over the whole first orbit with 0.5 px and the paper's IMU (release, seeded): measured
-/// 0.997 m at most, mean 0.224 m; rotation 2.78° at most, mean 0.84°. For scale, the paper's
+/// 1.211 m at most, mean 0.632 m; rotation 5.49° at most, mean 3.09°. For scale, the paper's
 /// Kimera on rendered 15m-range VIS reports a mean of 0.92 m / 3.08° (SPECS §11). The bounds sit
 /// just above the measured run, so a regression in the backend shows.
-const NOISY_ORBIT_MAX_M: f64 = 1.1;
-const NOISY_ORBIT_MEAN_M: f64 = 0.25;
-const NOISY_ORBIT_MAX_DEG: f64 = 3.0;
+///
+/// Before the per-frame latency work the same run measured 0.997 m / 0.224 m / 2.78° (bounds
+/// 1.1 m, 0.25 m, 3°): landmarks then stayed until their last observer left (gtsam's rule),
+/// and this scene's tracks never end, so every landmark lived the whole orbit — a map, not
+/// odometry — at 0.4–2 s per frame. Now each leaves with the oldest keyframe that saw it
+/// (Kimera's smart-factor rule, ~40 ms per frame) and is triangulated again from the drifting
+/// window, hence the larger drift; the frontend's tracks live at most 25 frames, so on images
+/// the two rules keep nearly the same information. The bounds were moved for that reason.
+const NOISY_ORBIT_MAX_M: f64 = 1.3;
+const NOISY_ORBIT_MEAN_M: f64 = 0.7;
+const NOISY_ORBIT_MAX_DEG: f64 = 6.0;
 
 #[test]
 #[ignore = "one orbit (556 frames): run with --release -- --ignored"]

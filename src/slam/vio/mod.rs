@@ -82,13 +82,15 @@
 //!
 //! | run | position max / mean | rotation max / mean |
 //! |---|---|---|
-//! | noise-free, first 40 frames | 1.7e-5 m / 3.4e-6 m | 4.0e-5° |
-//! | noise-free, first orbit (556 frames, release) | 8.8e-3 m / 1.9e-3 m | 0.022° / 0.0072° |
-//! | 0.5 px + the paper's IMU, 40 frames | 4.55 cm / 1.94 cm | 0.33° / 0.14° |
-//! | 0.5 px + the paper's IMU, first orbit | 0.997 m / 0.224 m | 2.78° / 0.84° |
+//! | noise-free, first 40 frames | 1.1e-5 m / 2.4e-6 m | 1.3e-5° |
+//! | noise-free, first orbit (556 frames, release) | 9.2e-3 m / 3.3e-3 m | 0.043° / 0.016° |
+//! | 0.5 px + the paper's IMU, 40 frames | 6.69 cm / 2.29 cm | 0.32° / 0.14° |
+//! | 0.5 px + the paper's IMU, first orbit | 1.21 m / 0.632 m | 5.49° / 3.09° |
 //!
-//! Every frame tracked, 153.5 landmarks per frame on the orbit. The bounds are that file's named
+//! Every frame tracked, 141 landmarks per frame on the orbit. The bounds are that file's named
 //! constants (the 1 cm for the noise-free orbit; the noisy ones just above the run).
+//! With gtsam's landmark rule the noisy orbit was 0.997 m / 0.224 m / 2.78° (this scene's
+//! tracks never end, so its landmarks lived the whole orbit) at 0.4–2 s per frame.
 
 mod landmarks;
 pub mod relocalise;
