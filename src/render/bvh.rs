@@ -91,10 +91,47 @@ struct Node {
 
 /// A triangle laid out for the intersection test: `a`, `b − a`, `c − a`.
 #[derive(Clone, Copy, Debug)]
-struct Tri {
+pub(super) struct Tri {
     a: [f32; 3],
     e1: [f32; 3],
     e2: [f32; 3],
+}
+
+impl Tri {
+    /// Triangle `i` of `mesh`.
+    pub(super) fn new(mesh: &Mesh, i: usize) -> Self {
+        let [a, b, c] = mesh.triangles[i].v.map(|k| mesh.positions[k as usize]);
+        Self {
+            a,
+            e1: sub(b, a),
+            e2: sub(c, a),
+        }
+    }
+
+    /// Möller–Trumbore, front faces only: `(t, u, v)` of a hit with `t` in `(t_min, t_max)`.
+    #[inline(always)]
+    pub(super) fn intersect(&self, ray: &Ray, t_max: f32) -> Option<(f32, f32, f32)> {
+        let p = cross(ray.dir, self.e2);
+        let det = dot(self.e1, p);
+        // det = −dir·(e1 × e2): positive when the ray meets the outward side.
+        if det <= 0.0 {
+            return None;
+        }
+        let s = sub(ray.origin, self.a);
+        let u = dot(s, p);
+        if u < 0.0 || u > det {
+            return None;
+        }
+        let q = cross(s, self.e1);
+        let v = dot(ray.dir, q);
+        if v < 0.0 || u + v > det {
+            return None;
+        }
+        let t = dot(self.e2, q);
+        let inv_det = 1.0 / det;
+        let t = t * inv_det;
+        (t > ray.t_min && t < t_max).then_some((t, u * inv_det, v * inv_det))
+    }
 }
 
 /// The hierarchy, built once per mesh.
@@ -148,19 +185,7 @@ impl Bvh {
         if n > 0 {
             Self::split(&mut nodes, 0, &mut order, 0, &boxes, &centroids);
         }
-        let tris = order
-            .iter()
-            .map(|&i| {
-                let [a, b, c] = mesh.triangles[i as usize]
-                    .v
-                    .map(|k| mesh.positions[k as usize]);
-                Tri {
-                    a,
-                    e1: sub(b, a),
-                    e2: sub(c, a),
-                }
-            })
-            .collect();
+        let tris = order.iter().map(|&i| Tri::new(mesh, i as usize)).collect();
         Self {
             nodes,
             tris,
@@ -403,27 +428,7 @@ impl Bvh {
     /// Möller–Trumbore against reordered triangle `k`, front faces only.
     #[inline(always)]
     fn intersect(&self, k: usize, ray: &Ray, t_max: f32) -> Option<(f32, f32, f32)> {
-        let tri = &self.tris[k];
-        let p = cross(ray.dir, tri.e2);
-        let det = dot(tri.e1, p);
-        // det = −dir·(e1 × e2): positive when the ray meets the outward side.
-        if det <= 0.0 {
-            return None;
-        }
-        let s = sub(ray.origin, tri.a);
-        let u = dot(s, p);
-        if u < 0.0 || u > det {
-            return None;
-        }
-        let q = cross(s, tri.e1);
-        let v = dot(ray.dir, q);
-        if v < 0.0 || u + v > det {
-            return None;
-        }
-        let t = dot(tri.e2, q);
-        let inv_det = 1.0 / det;
-        let t = t * inv_det;
-        (t > ray.t_min && t < t_max).then_some((t, u * inv_det, v * inv_det))
+        self.tris[k].intersect(ray, t_max)
     }
 }
 

@@ -16,9 +16,6 @@ use rayon::prelude::*;
 use super::trace::{PixelSampler, Sampling, Scene};
 use crate::camera::Intrinsics;
 
-/// One band's rows of hits, with its first row.
-type Band = (usize, Vec<Option<(f64, u32)>>);
-
 /// Rows per parallel band.
 const BAND_ROWS: usize = 16;
 /// Nearest depth a rasterised vertex may have, m; nearer geometry falls back to ray casting.
@@ -103,14 +100,32 @@ pub fn visibility(
             })
         })
         .collect();
-    let bands: Vec<usize> = (y0..y1).step_by(BAND_ROWS).collect();
+    // Each band's triangles: those whose pixel bounds (widened by the half-pixel jitter)
+    // reach its rows and the rectangle's columns, in index order.
+    let band_count = (y1 - y0).div_ceil(BAND_ROWS);
+    let mut band_tris: Vec<Vec<u32>> = vec![Vec::new(); band_count];
+    for (k, t) in tris.iter().enumerate() {
+        let (bx0, by0, bx1, by1t) = t.bounds;
+        if bx1 < x0 as f64 - 0.5 || bx0 > x1 as f64 - 0.5 {
+            continue;
+        }
+        for (b, list) in band_tris.iter_mut().enumerate() {
+            let by = y0 + b * BAND_ROWS;
+            let by1 = (by + BAND_ROWS).min(y1);
+            if by1t < by as f64 - 0.5 || by0 > by1 as f64 - 0.5 {
+                continue;
+            }
+            list.push(k as u32);
+        }
+    }
     let row = (x1 - x0) * samples;
     let mut hits = vec![None; (y1 - y0) * row];
-    let chunks: Vec<Band> = bands
-        .par_iter()
-        .map(|&by| {
+    hits.par_chunks_mut(BAND_ROWS * row)
+        .zip(band_tris.par_iter())
+        .enumerate()
+        .for_each(|(b, (local, band))| {
+            let by = y0 + b * BAND_ROWS;
             let by1 = (by + BAND_ROWS).min(y1);
-            let mut local = vec![None::<(f64, u32)>; (by1 - by) * (x1 - x0) * samples];
             // Sample positions of the band, once.
             let mut spos = vec![(0.0, 0.0); local.len()];
             let mut sampler = PixelSampler::new(sampling, k.width as usize);
@@ -123,16 +138,10 @@ pub fn visibility(
                     }
                 }
             }
-            for t in &tris {
+            for &ti in band {
+                let t = &tris[ti as usize];
                 // Jitter reaches half a pixel beyond a pixel's centre.
                 let (bx0, by0, bx1, by1t) = t.bounds;
-                if by1t < by as f64 - 0.5
-                    || by0 > by1 as f64 - 0.5
-                    || bx1 < x0 as f64 - 0.5
-                    || bx0 > x1 as f64 - 0.5
-                {
-                    continue;
-                }
                 let ya = ((by0 - 0.5).floor().max(by as f64)) as usize;
                 let yb = ((by1t + 0.5).ceil().min((by1 - 1) as f64)) as usize;
                 let xa = ((bx0 - 0.5).floor().max(x0 as f64)) as usize;
@@ -173,13 +182,7 @@ pub fn visibility(
                     }
                 }
             }
-            (by, local)
-        })
-        .collect();
-    for (by, local) in chunks {
-        let start = (by - y0) * row;
-        hits[start..start + local.len()].copy_from_slice(&local);
-    }
+        });
     Some(Visibility {
         rect,
         samples,

@@ -13,6 +13,7 @@
 
 use nalgebra::Vector3;
 
+use super::bvh::{Ray, Tri};
 use super::mesh::Mesh;
 
 /// Cells across the larger side of the projected scene (at most).
@@ -20,7 +21,7 @@ const GRID_CELLS: f64 = 384.0;
 /// Smallest cell, m.
 const MIN_CELL_M: f64 = 0.01;
 
-/// The per-direction height grid.
+/// The per-direction grid of possible blockers.
 #[derive(Clone, Debug)]
 pub struct ShadowGrid {
     dir: Vector3<f64>,
@@ -30,11 +31,25 @@ pub struct ShadowGrid {
     cell: f64,
     nx: usize,
     ny: usize,
-    /// Cells a ray may drift sideways, each way.
-    reach: usize,
-    top: Vec<f64>,
-    /// A point must lie this far above the cells' tops to be called clear, m.
+    /// Where each cell's blockers start in `blockers` (`nx·ny + 1` offsets).
+    start: Vec<u32>,
+    /// Per cell, every triangle a ray starting in the cell could meet, as (the triangle's
+    /// highest `w` over the cells such a ray may cross, rounded up to `f32`; mesh triangle
+    /// index), in the order of the mesh.
+    blockers: Vec<(f32, u32)>,
+    /// A point must lie this far above a blocker's top for it to be ruled out, m.
     margin: f64,
+}
+
+/// One triangle's footprint on the grid: its cell range and the height of its plane.
+struct Footprint {
+    i0: usize,
+    i1: usize,
+    j0: usize,
+    j1: usize,
+    wmax: f64,
+    /// `w = gu·a + gv·b + h` when the triangle is not seen edge-on.
+    plane: Option<(f64, f64, f64)>,
 }
 
 impl ShadowGrid {
@@ -75,63 +90,89 @@ impl ShadowGrid {
         // A ray climbing the whole depth of the scene drifts at most depth·tan(radius) sideways.
         let drift = (hi.2 - lo.2) * cone_radius.tan() + margin;
         let reach = (drift / cell).ceil() as usize;
-        let pad = reach + 1;
+        let pad = 2 * reach + 1;
         let origin = (lo.0 - pad as f64 * cell, lo.1 - pad as f64 * cell);
         let nx = ((hi.0 - origin.0) / cell).ceil() as usize + pad + 1;
         let ny = ((hi.1 - origin.1) / cell).ceil() as usize + pad + 1;
-        let mut top = vec![f64::NEG_INFINITY; nx * ny];
         let blocking = cone_radius.sin() + 1e-9;
-        for (t, n) in mesh.triangles.iter().zip(normals) {
-            if n.dot(&dir) >= blocking {
-                continue;
+        // With back-face culling only triangles turned away from the light can block.
+        let footprints: Vec<(u32, Footprint)> = mesh
+            .triangles
+            .iter()
+            .zip(normals)
+            .enumerate()
+            .filter(|(_, (_, n))| n.dot(&dir) < blocking)
+            .map(|(id, (t, _))| {
+                let c = t.v.map(|k| proj[k as usize]);
+                let wmax = c[0].2.max(c[1].2).max(c[2].2);
+                let (u0, u1) = (
+                    c[0].0.min(c[1].0).min(c[2].0),
+                    c[0].0.max(c[1].0).max(c[2].0),
+                );
+                let (v0, v1) = (
+                    c[0].1.min(c[1].1).min(c[2].1),
+                    c[0].1.max(c[1].1).max(c[2].1),
+                );
+                let (du1, dv1, dw1) = (c[1].0 - c[0].0, c[1].1 - c[0].1, c[1].2 - c[0].2);
+                let (du2, dv2, dw2) = (c[2].0 - c[0].0, c[2].1 - c[0].1, c[2].2 - c[0].2);
+                let det = du1 * dv2 - du2 * dv1;
+                let plane = (det.abs()
+                    > 1e-12 * (du1.abs() + du2.abs() + dv1.abs() + dv2.abs()).powi(2))
+                .then(|| {
+                    let gu = (dw1 * dv2 - dw2 * dv1) / det;
+                    let gv = (du1 * dw2 - du2 * dw1) / det;
+                    (gu, gv, c[0].2 - gu * c[0].0 - gv * c[0].1)
+                });
+                let footprint = Footprint {
+                    i0: ((u0 - origin.0) / cell).floor() as usize - reach,
+                    i1: (((u1 - origin.0) / cell).floor() as usize + reach).min(nx - 1),
+                    j0: ((v0 - origin.1) / cell).floor() as usize - reach,
+                    j1: (((v1 - origin.1) / cell).floor() as usize + reach).min(ny - 1),
+                    wmax,
+                    plane,
+                };
+                (id as u32, footprint)
+            })
+            .collect();
+        // Counts, offsets, then the entries: each cell lists the triangles whose own cells lie
+        // within `reach` of it.
+        let mut start = vec![0u32; nx * ny + 1];
+        for (_, f) in &footprints {
+            for j in f.j0..=f.j1 {
+                for slot in &mut start[j * nx + f.i0 + 1..=j * nx + f.i1 + 1] {
+                    *slot += 1;
+                }
             }
-            let c = t.v.map(|k| proj[k as usize]);
-            let wmax = c[0].2.max(c[1].2).max(c[2].2);
-            let (u0, u1) = (
-                c[0].0.min(c[1].0).min(c[2].0),
-                c[0].0.max(c[1].0).max(c[2].0),
-            );
-            let (v0, v1) = (
-                c[0].1.min(c[1].1).min(c[2].1),
-                c[0].1.max(c[1].1).max(c[2].1),
-            );
-            let (i0, i1) = (
-                ((u0 - origin.0) / cell).floor() as usize,
-                ((u1 - origin.0) / cell).floor() as usize,
-            );
-            let (j0, j1) = (
-                ((v0 - origin.1) / cell).floor() as usize,
-                ((v1 - origin.1) / cell).floor() as usize,
-            );
-            // The triangle's plane as a height over the grid, w = g·(u, v) + h, when it is not
-            // seen edge-on; its highest point over a cell is at one of the cell's corners (and
-            // never above the triangle's own highest corner).
-            let (du1, dv1, dw1) = (c[1].0 - c[0].0, c[1].1 - c[0].1, c[1].2 - c[0].2);
-            let (du2, dv2, dw2) = (c[2].0 - c[0].0, c[2].1 - c[0].1, c[2].2 - c[0].2);
-            let det = du1 * dv2 - du2 * dv1;
-            let plane = (det.abs()
-                > 1e-12 * (du1.abs() + du2.abs() + dv1.abs() + dv2.abs()).powi(2))
-            .then(|| {
-                let gu = (dw1 * dv2 - dw2 * dv1) / det;
-                let gv = (du1 * dw2 - du2 * dw1) / det;
-                (gu, gv, c[0].2 - gu * c[0].0 - gv * c[0].1)
-            });
-            for j in j0..=j1.min(ny - 1) {
-                for i in i0..=i1.min(nx - 1) {
-                    let height = match plane {
+        }
+        for k in 1..start.len() {
+            start[k] += start[k - 1];
+        }
+        let mut fill: Vec<u32> = start[..nx * ny].to_vec();
+        let mut blockers = vec![(0f32, 0u32); start[nx * ny] as usize];
+        let span = (2 * reach + 1) as f64 * cell;
+        for (id, f) in &footprints {
+            for j in f.j0..=f.j1 {
+                for i in f.i0..=f.i1 {
+                    // The plane's maximum over the cells a ray from this cell may cross is at
+                    // one of their corners (and never above the triangle's highest corner),
+                    // with a hair of slack for rounding.
+                    let height = match f.plane {
                         Some((gu, gv, h)) => {
-                            let (cu, cv) = (origin.0 + i as f64 * cell, origin.1 + j as f64 * cell);
-                            let hu = if gu > 0.0 { cu + cell } else { cu };
-                            let hv = if gv > 0.0 { cv + cell } else { cv };
-                            // The plane's cell maximum, with a hair of slack for rounding.
-                            (gu * hu + gv * hv + h + 1e-9).min(wmax)
+                            let cu = origin.0 + (i - reach) as f64 * cell;
+                            let cv = origin.1 + (j - reach) as f64 * cell;
+                            let hu = if gu > 0.0 { cu + span } else { cu };
+                            let hv = if gv > 0.0 { cv + span } else { cv };
+                            (gu * hu + gv * hv + h + 1e-9).min(f.wmax)
                         }
-                        None => wmax,
+                        None => f.wmax,
                     };
-                    let slot = &mut top[j * nx + i];
-                    if height > *slot {
-                        *slot = height;
+                    let mut h32 = height as f32;
+                    if (h32 as f64) < height {
+                        h32 = h32.next_up();
                     }
+                    let slot = &mut fill[j * nx + i];
+                    blockers[*slot as usize] = (h32, *id);
+                    *slot += 1;
                 }
             }
         }
@@ -143,32 +184,47 @@ impl ShadowGrid {
             cell,
             nx,
             ny,
-            reach,
-            top,
+            start,
+            blockers,
             margin,
         }
     }
 
-    /// `true` when no ray from `p` within the cone can meet the mesh (exact); `false` when the
-    /// hierarchy must be asked.
-    pub fn clear(&self, p: &Vector3<f64>) -> bool {
+    /// The triangles that could stop a ray from `p` if they reach high enough, and the height
+    /// below which they cannot; `None` when `p` lies outside the grid.
+    fn candidates(&self, p: &Vector3<f64>) -> Option<(&[(f32, u32)], f64)> {
         let (a, b, w) = (p.dot(&self.u), p.dot(&self.v), p.dot(&self.dir));
         let fi = (a - self.origin.0) / self.cell;
         let fj = (b - self.origin.1) / self.cell;
         if fi < 0.0 || fj < 0.0 {
-            return false;
+            return None;
         }
         let (i, j) = (fi as usize, fj as usize);
-        let r = self.reach;
-        if i < r || j < r || i + r >= self.nx || j + r >= self.ny {
-            return false;
+        if i >= self.nx || j >= self.ny {
+            return None;
         }
-        let limit = w - self.margin;
-        (j - r..=j + r).all(|jj| {
-            self.top[jj * self.nx + i - r..=jj * self.nx + i + r]
-                .iter()
-                .all(|&t| t < limit)
-        })
+        let c = j * self.nx + i;
+        let list = &self.blockers[self.start[c] as usize..self.start[c + 1] as usize];
+        Some((list, w - self.margin))
+    }
+
+    /// `true` when no ray from `p` within the cone can meet the mesh (exact); `false` when the
+    /// triangles must be asked.
+    pub fn clear(&self, p: &Vector3<f64>) -> bool {
+        self.candidates(p)
+            .is_some_and(|(list, limit)| list.iter().all(|b| (b.0 as f64) < limit))
+    }
+
+    /// Whether `ray` (from `p` offset off its surface, within the cone) meets a triangle of
+    /// `tris` (the mesh's, in its order), testing only those that reach above `p`: the same
+    /// answer as [`super::bvh::Bvh::occluded`]. `None` when `p` lies outside the grid.
+    pub(super) fn occluded(&self, p: &Vector3<f64>, ray: &Ray, tris: &[Tri]) -> Option<bool> {
+        let (list, limit) = self.candidates(p)?;
+        Some(
+            list.iter().any(|b| {
+                b.0 as f64 >= limit && tris[b.1 as usize].intersect(ray, ray.t_max).is_some()
+            }),
+        )
     }
 }
 

@@ -11,7 +11,7 @@
 use nalgebra::{Isometry3, Vector3};
 use rayon::prelude::*;
 
-use super::bvh::{Bvh, Ray};
+use super::bvh::{Bvh, Ray, Tri};
 use super::mesh::TargetModel;
 use crate::camera::Intrinsics;
 use crate::frames::{Cam, Pose, Target};
@@ -27,6 +27,8 @@ pub struct Scene {
     pub bvh: Bvh,
     /// Unit outward normal of each triangle.
     normals: Vec<Vector3<f64>>,
+    /// Each triangle laid out for ray tests, in the mesh's order (for the shadow grids).
+    tris: Vec<Tri>,
 }
 
 impl Scene {
@@ -35,10 +37,14 @@ impl Scene {
         let normals = (0..target.mesh.triangles.len())
             .map(|i| target.mesh.normal(i))
             .collect();
+        let tris = (0..target.mesh.triangles.len())
+            .map(|i| Tri::new(&target.mesh, i))
+            .collect();
         Self {
             target,
             bvh,
             normals,
+            tris,
         }
     }
 
@@ -46,8 +52,8 @@ impl Scene {
         self.normals[triangle]
     }
 
-    /// [`Self::shadowed`], first asking `grid` (made for rays around `dir`) whether the point is
-    /// certainly clear.
+    /// [`Self::shadowed`], asking only the triangles `grid` (made for rays around `dir`) lists
+    /// as possible blockers of the point; the same answer.
     pub fn shadowed_with(
         &self,
         grid: Option<&super::shadow::ShadowGrid>,
@@ -55,10 +61,9 @@ impl Scene {
         normal: &Vector3<f64>,
         dir: &Vector3<f64>,
     ) -> bool {
-        if grid.is_some_and(|g| g.clear(point)) {
-            return false;
-        }
-        self.shadowed(point, normal, dir)
+        let ray = shadow_ray(point, normal, dir);
+        grid.and_then(|g| g.occluded(point, &ray, &self.tris))
+            .unwrap_or_else(|| self.bvh.occluded(&ray))
     }
 
     /// A [`super::shadow::ShadowGrid`] of this scene for shadow rays within `cone_radius` of
@@ -81,13 +86,18 @@ impl Scene {
         normal: &Vector3<f64>,
         dir: &Vector3<f64>,
     ) -> bool {
-        let o = point + normal * SHADOW_OFFSET_M;
-        self.bvh.occluded(&Ray {
-            origin: [o.x as f32, o.y as f32, o.z as f32],
-            dir: [dir.x as f32, dir.y as f32, dir.z as f32],
-            t_min: 0.0,
-            t_max: f32::INFINITY,
-        })
+        self.bvh.occluded(&shadow_ray(point, normal, dir))
+    }
+}
+
+/// The shadow ray from `point` (offset off its surface along `normal`) towards `dir`.
+fn shadow_ray(point: &Vector3<f64>, normal: &Vector3<f64>, dir: &Vector3<f64>) -> Ray {
+    let o = point + normal * SHADOW_OFFSET_M;
+    Ray {
+        origin: [o.x as f32, o.y as f32, o.z as f32],
+        dir: [dir.x as f32, dir.y as f32, dir.z as f32],
+        t_min: 0.0,
+        t_max: f32::INFINITY,
     }
 }
 
@@ -150,12 +160,23 @@ pub fn mix64(mut z: u64) -> u64 {
 
 impl SampleRng {
     pub fn new(seed: u64, pixel: u64, sample: u64) -> Self {
+        Self::from_hashes(Self::seed_hash(seed), Self::pixel_hash(pixel), sample)
+    }
+
+    /// The part of the state that depends on the seed alone.
+    fn seed_hash(seed: u64) -> u64 {
+        mix64(seed ^ 0x005e_ed0f_u64.rotate_left(40))
+    }
+
+    /// The part of the state that depends on the pixel alone.
+    fn pixel_hash(pixel: u64) -> u64 {
+        mix64(pixel.wrapping_add(1))
+    }
+
+    /// [`Self::new`] from the seed's and the pixel's hashes, computed once for many samples.
+    fn from_hashes(seed_hash: u64, pixel_hash: u64, sample: u64) -> Self {
         Self {
-            state: mix64(
-                mix64(seed ^ 0x005e_ed0f_u64.rotate_left(40))
-                    ^ mix64(pixel.wrapping_add(1))
-                    ^ sample.wrapping_mul(0x9e37_79b9_7f4a_7c15),
-            ),
+            state: mix64(seed_hash ^ pixel_hash ^ sample.wrapping_mul(0x9e37_79b9_7f4a_7c15)),
         }
     }
 
@@ -231,10 +252,10 @@ fn rooks(seed: u64, pixel: u64, n: u32, out: &mut [u32]) {
     }
 }
 
-/// Sub-pixel offset in [−½, ½)² of sample `s` of `n`; draws two numbers from `rng`.
-fn jitter(s: u32, n: u32, rng: &mut SampleRng, rooks: &[u32]) -> (f64, f64) {
+/// Sub-pixel offset in [−½, ½)² of sample `s` of `n` (`m = round(√n)`); draws two numbers from
+/// `rng`.
+fn jitter(s: u32, n: u32, m: u32, rng: &mut SampleRng, rooks: &[u32]) -> (f64, f64) {
     let (a, b) = (rng.uniform(), rng.uniform());
-    let m = (n as f64).sqrt().round() as u32;
     if m * m == n {
         let (i, j) = (s % m, s / m);
         (
@@ -255,8 +276,12 @@ pub(super) struct PixelSampler<'a> {
     sampling: &'a Sampling,
     width: usize,
     n: u32,
+    /// `round(√n)`.
+    m: u32,
     square: bool,
     rooks: Vec<u32>,
+    seed_hash: u64,
+    pixel_hash: u64,
     pixel: u64,
     xy: (usize, usize),
 }
@@ -270,8 +295,11 @@ impl<'a> PixelSampler<'a> {
             sampling,
             width,
             n,
+            m,
             square: m * m == n,
             rooks: vec![0; n as usize],
+            seed_hash: SampleRng::seed_hash(sampling.seed),
+            pixel_hash: SampleRng::pixel_hash(0),
             pixel: 0,
             xy: (0, 0),
         }
@@ -281,6 +309,7 @@ impl<'a> PixelSampler<'a> {
     pub(super) fn pixel(&mut self, x: usize, y: usize) {
         self.pixel = (y * self.width + x) as u64;
         self.xy = (x, y);
+        self.pixel_hash = SampleRng::pixel_hash(self.pixel);
         if !self.square {
             rooks(self.sampling.seed, self.pixel, self.n, &mut self.rooks);
         }
@@ -289,8 +318,8 @@ impl<'a> PixelSampler<'a> {
     /// The random stream of sample `s` of the current pixel after its jitter, and the jittered
     /// pixel position.
     pub(super) fn sample(&self, s: u32) -> (SampleRng, f64, f64) {
-        let mut rng = SampleRng::new(self.sampling.seed, self.pixel, s as u64);
-        let (du, dv) = jitter(s, self.n, &mut rng, &self.rooks);
+        let mut rng = SampleRng::from_hashes(self.seed_hash, self.pixel_hash, s as u64);
+        let (du, dv) = jitter(s, self.n, self.m, &mut rng, &self.rooks);
         (rng, self.xy.0 as f64 + du, self.xy.1 as f64 + dv)
     }
 }

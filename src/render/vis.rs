@@ -113,11 +113,16 @@ impl VisShadows {
                 sun_irradiance_w_m2,
                 sun_angular_radius_rad,
                 earth,
-            } => Self {
-                sun: (*sun_irradiance_w_m2 > 0.0)
-                    .then(|| scene.shadow_grid(sun_dir, *sun_angular_radius_rad)),
-                earth: earth.as_ref().map(|e| scene.shadow_grid(&e.direction, 0.0)),
-            },
+            } => {
+                let (sun, earth) = rayon::join(
+                    || {
+                        (*sun_irradiance_w_m2 > 0.0)
+                            .then(|| scene.shadow_grid(sun_dir, *sun_angular_radius_rad))
+                    },
+                    || earth.as_ref().map(|e| scene.shadow_grid(&e.direction, 0.0)),
+                );
+                Self { sun, earth }
+            }
         }
     }
 }
