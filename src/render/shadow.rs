@@ -35,7 +35,7 @@ pub struct ShadowGrid {
     start: Vec<u32>,
     /// Per cell, every triangle a ray starting in the cell could meet, as (the triangle's
     /// highest `w` over the cells such a ray may cross, rounded up to `f32`; mesh triangle
-    /// index), in the order of the mesh.
+    /// index), in the mesh's order (sorting them by height costs more than it saves).
     blockers: Vec<(f32, u32)>,
     /// A point must lie this far above a blocker's top for it to be ruled out, m.
     margin: f64,

@@ -364,12 +364,63 @@ where
     let rot = iso.rotation.to_rotation_matrix().into_inner();
     let rect = target_rect(scene, view);
     let (x0, y0, x1, y1) = rect;
+    let mut radiance = GrayF32::new(w, h);
+    let mut coverage = GrayF32::new(w, h);
     let raster = match visibility {
         Visibility::Raster if x1 > x0 && y1 > y0 => {
-            super::raster::visibility(scene, &k, &origin, &rot, rect, sampling)
+            super::raster::Rasterizer::new(scene, &k, &origin, &rot, rect, sampling)
         }
         _ => None,
     };
+    // The radiance a sample carries back, given its hit.
+    let sample_radiance = |hit: (f64, usize), u: f64, v: f64, rng: &mut SampleRng| {
+        let d_cam = Vector3::new((u - k.cx) / k.fx, (v - k.cy) / k.fy, 1.0);
+        let d = (rot * d_cam).normalize();
+        let (t, tri) = hit;
+        let tr = &scene.target.mesh.triangles[tri];
+        let surface = SurfaceHit {
+            triangle: tri,
+            material: tr.material as usize,
+            part: tr.part as usize,
+            point: origin + d * t,
+            normal: scene.normals[tri],
+            to_camera: -d,
+        };
+        shade(&surface, rng)
+    };
+    if let Some(raster) = raster {
+        // Each band is rasterised and shaded by one thread while its samples are in cache.
+        let chunk = super::raster::BAND_ROWS * w;
+        radiance.data_mut()[y0 * w..y1 * w]
+            .par_chunks_mut(chunk)
+            .zip(coverage.data_mut()[y0 * w..y1 * w].par_chunks_mut(chunk))
+            .enumerate()
+            .for_each(|(b, (rad, cov))| {
+                let mut band = Vec::new();
+                raster.band(b, &mut band);
+                for (yy, _) in raster.band_rows(b).enumerate() {
+                    for x in x0..x1 {
+                        let base = (yy * (x1 - x0) + (x - x0)) * n as usize;
+                        let (mut sum, mut hits) = (0f64, 0u32);
+                        for sample in &band[base..base + n as usize] {
+                            if let Some((t, tri)) = sample.hit {
+                                let mut rng = sample.rng;
+                                sum += sample_radiance(
+                                    (t, tri as usize),
+                                    sample.u,
+                                    sample.v,
+                                    &mut rng,
+                                ) as f64;
+                                hits += 1;
+                            }
+                        }
+                        rad[yy * w + x] = (sum / n as f64) as f32;
+                        cov[yy * w + x] = hits as f32 / n as f32;
+                    }
+                }
+            });
+        return Traced { radiance, coverage };
+    }
     let tiles: Vec<(usize, usize)> = (y0..y1)
         .step_by(TILE)
         .flat_map(|ty| (x0..x1).step_by(TILE).map(move |tx| (tx, ty)))
@@ -387,37 +438,20 @@ where
                     sampler.pixel(x, y);
                     let (mut sum, mut hits) = (0f64, 0u32);
                     for s in 0..n {
-                        // A sample the rasteriser saw miss needs nothing more.
-                        let seen = raster.as_ref().map(|vis| vis.get(x, y, s as usize));
-                        if seen == Some(None) {
-                            continue;
-                        }
                         let (mut rng, u, v) = sampler.sample(s);
                         let d_cam = Vector3::new((u - k.cx) / k.fx, (v - k.cy) / k.fy, 1.0);
                         let d = (rot * d_cam).normalize();
-                        let hit = match seen {
-                            Some(hit) => hit.map(|(t, tri)| (t, tri as usize)),
-                            None => scene
-                                .bvh
-                                .closest(&Ray {
-                                    origin: [origin.x as f32, origin.y as f32, origin.z as f32],
-                                    dir: [d.x as f32, d.y as f32, d.z as f32],
-                                    t_min: 0.0,
-                                    t_max: f32::INFINITY,
-                                })
-                                .map(|h| (h.t as f64, h.triangle as usize)),
-                        };
-                        if let Some((t, tri)) = hit {
-                            let tr = &scene.target.mesh.triangles[tri];
-                            let surface = SurfaceHit {
-                                triangle: tri,
-                                material: tr.material as usize,
-                                part: tr.part as usize,
-                                point: origin + d * t,
-                                normal: scene.normals[tri],
-                                to_camera: -d,
-                            };
-                            sum += shade(&surface, &mut rng) as f64;
+                        let hit = scene
+                            .bvh
+                            .closest(&Ray {
+                                origin: [origin.x as f32, origin.y as f32, origin.z as f32],
+                                dir: [d.x as f32, d.y as f32, d.z as f32],
+                                t_min: 0.0,
+                                t_max: f32::INFINITY,
+                            })
+                            .map(|h| (h.t as f64, h.triangle as usize));
+                        if let Some(hit) = hit {
+                            sum += sample_radiance(hit, u, v, &mut rng) as f64;
                             hits += 1;
                         }
                     }
@@ -428,8 +462,6 @@ where
             (tx, ty, rad, cov)
         })
         .collect();
-    let mut radiance = GrayF32::new(w, h);
-    let mut coverage = GrayF32::new(w, h);
     for (tx, ty, rad, cov) in traced {
         let tw = (x1 - tx).min(TILE);
         for (yy, (rrow, crow)) in rad.chunks(tw).zip(cov.chunks(tw)).enumerate() {

@@ -18,6 +18,7 @@
 //! is treated as diffuse).
 
 use nalgebra::Vector3;
+use rayon::prelude::*;
 
 use std::sync::Arc;
 
@@ -83,25 +84,49 @@ pub fn brdf(optics: &VisOptics, n: &Vector3<f64>, l: &Vector3<f64>, v: &Vector3<
     diffuse + fresnel(optics.specular, v.dot(&h)) * d * g / (4.0 * nl * nv)
 }
 
-/// A direction within the cone of half-angle `radius` about unit `axis`, uniform in solid angle.
-fn in_cone(axis: &Vector3<f64>, radius: f64, rng: &mut SampleRng) -> Vector3<f64> {
-    if radius <= 0.0 {
-        return *axis;
-    }
-    let cos_max = radius.cos();
-    let cos = 1.0 - rng.uniform() * (1.0 - cos_max);
-    let sin = (1.0 - cos * cos).max(0.0).sqrt();
-    let phi = std::f64::consts::TAU * rng.uniform();
-    let (u, w) = super::perpendicular_pair(axis);
-    cos * axis + sin * (phi.cos() * u + phi.sin() * w)
+/// A cone of directions about a unit axis, with the frame its samples are built in.
+#[derive(Clone, Copy, Debug)]
+struct Cone {
+    axis: Vector3<f64>,
+    radius: f64,
+    cos_max: f64,
+    /// [`super::perpendicular_pair`] of `axis`.
+    frame: (Vector3<f64>, Vector3<f64>),
 }
 
-/// Shortcuts for the shadow rays of one frame ([`super::shadow`]): one grid for the Sun's disc,
-/// one for the Earth's albedo direction.
+impl Cone {
+    fn new(axis: &Vector3<f64>, radius: f64) -> Self {
+        Self {
+            axis: *axis,
+            radius,
+            cos_max: radius.cos(),
+            frame: super::perpendicular_pair(axis),
+        }
+    }
+
+    /// A direction within the cone, uniform in solid angle.
+    fn sample(&self, rng: &mut SampleRng) -> Vector3<f64> {
+        if self.radius <= 0.0 {
+            return self.axis;
+        }
+        let cos = 1.0 - rng.uniform() * (1.0 - self.cos_max);
+        let sin = (1.0 - cos * cos).max(0.0).sqrt();
+        let phi = std::f64::consts::TAU * rng.uniform();
+        let (u, w) = self.frame;
+        cos * self.axis + sin * (phi.cos() * u + phi.sin() * w)
+    }
+}
+
+/// What one frame's shading works out once: shortcuts for the shadow rays
+/// ([`super::shadow`]: one grid for the Sun's disc, one for the Earth's albedo direction), the
+/// Sun's cone, and the Earth's albedo irradiance on each triangle (its normal's map lookup).
 #[derive(Clone, Debug, Default)]
 pub struct VisShadows {
     pub sun: Option<ShadowGrid>,
     pub earth: Option<ShadowGrid>,
+    sun_cone: Option<Cone>,
+    /// W/m² per mesh triangle (empty without Earth light).
+    earth_albedo_w_m2: Vec<f64>,
 }
 
 impl VisShadows {
@@ -114,14 +139,31 @@ impl VisShadows {
                 sun_angular_radius_rad,
                 earth,
             } => {
-                let (sun, earth) = rayon::join(
+                let ((sun, earth_grid), earth_albedo_w_m2) = rayon::join(
                     || {
-                        (*sun_irradiance_w_m2 > 0.0)
-                            .then(|| scene.shadow_grid(sun_dir, *sun_angular_radius_rad))
+                        rayon::join(
+                            || {
+                                (*sun_irradiance_w_m2 > 0.0)
+                                    .then(|| scene.shadow_grid(sun_dir, *sun_angular_radius_rad))
+                            },
+                            || earth.as_ref().map(|e| scene.shadow_grid(&e.direction, 0.0)),
+                        )
                     },
-                    || earth.as_ref().map(|e| scene.shadow_grid(&e.direction, 0.0)),
+                    || match earth {
+                        Some(e) => (0..scene.target.mesh.triangles.len())
+                            .into_par_iter()
+                            .with_min_len(1024)
+                            .map(|t| e.map.lookup(&scene.normal(t)).albedo_w_m2)
+                            .collect(),
+                        None => Vec::new(),
+                    },
                 );
-                Self { sun, earth }
+                Self {
+                    sun,
+                    earth: earth_grid,
+                    sun_cone: Some(Cone::new(sun_dir, *sun_angular_radius_rad)),
+                    earth_albedo_w_m2,
+                }
             }
         }
     }
@@ -150,13 +192,19 @@ pub fn radiance(
             let mut l_out = 0.0;
             let nl = n.dot(sun_dir);
             if *sun_irradiance_w_m2 > 0.0 && nl > 0.0 {
-                let aim = in_cone(sun_dir, *sun_angular_radius_rad, rng);
+                let aim = match &shadows.sun_cone {
+                    Some(cone) => cone.sample(rng),
+                    None => Cone::new(sun_dir, *sun_angular_radius_rad).sample(rng),
+                };
                 if !scene.shadowed_with(shadows.sun.as_ref(), &hit.point, n, &aim) {
                     l_out += sun_irradiance_w_m2 * nl * brdf(optics, n, sun_dir, v);
                 }
             }
             if let Some(earth) = earth {
-                let e = earth.map.lookup(n).albedo_w_m2;
+                let e = match shadows.earth_albedo_w_m2.get(hit.triangle) {
+                    Some(&e) => e,
+                    None => earth.map.lookup(n).albedo_w_m2,
+                };
                 // One shadow ray towards the albedo-weighted direction, for surfaces that face
                 // it; a surface facing away sees only the cap's edge on its own side, which a ray
                 // through its own body cannot judge, so it counts as unshadowed.
