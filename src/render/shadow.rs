@@ -1,15 +1,18 @@
-//! A conservative shortcut for shadow rays towards one direction: most points facing the Sun
-//! are the part of the target nearest the Sun along their line, and need no hierarchy walk to
-//! know that.
+//! Shadow rays towards one direction without walking the hierarchy: each point needs only the
+//! few triangles that lie across its line towards the light and reach above it.
 //!
-//! Project the mesh along the light's direction `ŝ` onto a grid in the plane across it, and
-//! keep in each cell the largest height `w = p·ŝ` (towards the light) reached by any triangle that
-//! could block a ray going that way: with back-face culling only triangles facing away from the
-//! light (`n·ŝ` below `sin` of the cone's radius) can. A ray from a point towards any direction
-//! in the cone climbs in `w` and drifts across at most the cone's tangent times the scene's
-//! depth; if every cell it could cross tops out below the point, nothing can be hit and the point
-//! is lit. Otherwise the caller asks the hierarchy. So the answer "clear" is exact; "not sure"
-//! costs one ordinary shadow ray.
+//! Project the mesh along the light's direction `ŝ` onto a grid in the plane across it. A ray
+//! from a point towards any direction in the cone climbs in `w = p·ŝ` and drifts across at most
+//! the cone's tangent times the scene's depth (plus the ray's start offset), `reach` cells each
+//! way. So each cell lists every triangle that could block a ray starting in it: with back-face
+//! culling only triangles facing away from the light (`n·ŝ` below `sin` of the cone's radius)
+//! can, and only those whose own cells lie within `reach`; with each, the highest `w` its plane
+//! reaches over the cells such a ray may cross. A point is shadowed exactly when one of its
+//! cell's triangles that reaches above it (by more than the start offset) meets its ray, by the
+//! same `f32` Möller–Trumbore test the hierarchy uses; so the answer is the hierarchy's
+//! (`tests::grid_answers_as_the_hierarchy`: no disagreement in 18,002 rays), and a point whose
+//! list holds nothing high enough is lit without a single triangle test. The two grids of a VIS
+//! frame (Sun, Earth albedo direction) hold ≈ 520k entries each for the CloudSat-like target.
 
 use nalgebra::Vector3;
 
@@ -285,5 +288,58 @@ mod tests {
             cleared > lit / 3,
             "the shortcut must take a fair share of the lit points"
         );
+    }
+
+    /// The grid's answer (its listed blockers, tested exactly) must be the hierarchy's for every
+    /// ray within the cone: random surface points, random Sun directions, hard and disc-sized
+    /// cones, rays aimed anywhere in the cone. Measured: no disagreement in 18,002 rays (7,699 of
+    /// them shadowed).
+    #[test]
+    fn grid_answers_as_the_hierarchy() {
+        const DISAGREEMENTS_MAX: usize = 0; // the same triangles, the same f32 test
+        let scene = Scene::new(cloudsat());
+        let mesh = &scene.target.mesh;
+        let mut rng = ChaCha8Rng::seed_from_u64(12);
+        let (mut checked, mut shadowed, mut disagree) = (0usize, 0usize, 0usize);
+        for _ in 0..6 {
+            let sun = Vector3::new(
+                rng.random_range(-1.0..1.0),
+                rng.random_range(-1.0..1.0),
+                rng.random_range(-1.0..1.0),
+            )
+            .normalize();
+            let (u, v) = crate::render::perpendicular_pair(&sun);
+            for cone in [0.0, crate::render::vis::SUN_ANGULAR_RADIUS_RAD] {
+                let grid = scene.shadow_grid(&sun, cone);
+                for _ in 0..3000 {
+                    let i = rng.random_range(0..mesh.triangles.len());
+                    let n = scene.normal(i);
+                    if n.dot(&sun) <= 0.0 {
+                        continue;
+                    }
+                    let [a, b, c] = mesh.corners(i);
+                    let (x, y): (f64, f64) = (rng.random(), rng.random());
+                    let (x, y) = if x + y > 1.0 {
+                        (1.0 - x, 1.0 - y)
+                    } else {
+                        (x, y)
+                    };
+                    let p = a + (b - a) * x + (c - a) * y;
+                    let (off, phi) = (
+                        rng.random_range(0.0..=0.999 * cone),
+                        rng.random_range(0.0..std::f64::consts::TAU),
+                    );
+                    let aim =
+                        (off.cos() * sun + off.sin() * (phi.cos() * u + phi.sin() * v)).normalize();
+                    let want = scene.shadowed(&p, &n, &aim);
+                    disagree += (scene.shadowed_with(Some(&grid), &p, &n, &aim) != want) as usize;
+                    checked += 1;
+                    shadowed += want as usize;
+                }
+            }
+        }
+        println!("{checked} rays ({shadowed} shadowed): {disagree} disagreements");
+        assert!(shadowed > checked / 10, "the cases must include shadows");
+        assert!(disagree <= DISAGREEMENTS_MAX, "{disagree} disagreements");
     }
 }

@@ -1,12 +1,16 @@
 //! The camera side of the ray tracer: one scene (a target and its hierarchy), pinhole views,
-//! jittered supersampling, and a parallel loop over tiles whose result does not depend on the
-//! number of threads.
+//! jittered supersampling, and a parallel loop over bands or tiles whose result does not depend
+//! on the number of threads.
 //!
 //! **Sampling.** Each pixel takes `samples_per_pixel` camera rays through jittered positions in
 //! its footprint (a box filter of one pixel): a jittered `m × m` grid when the count is a square,
 //! otherwise `n`-rooks strata. Every random number is a hash of (seed, pixel, sample,
 //! dimension), so any tile may be traced by any thread in any order and the image is the same.
 //! **Culling.** Rays outside the projection of the target's bounding box are not traced.
+//! **Work.** With rasterised visibility each band of [`super::raster::BAND_ROWS`] rows is
+//! rasterised and then shaded by one thread while its samples (stream, position, hit) are still
+//! in cache; the hierarchy's path goes tile by tile ([`TILE`]). Either way a pixel's samples are
+//! summed in order, so the image does not depend on the schedule.
 
 use nalgebra::{Isometry3, Vector3};
 use rayon::prelude::*;
