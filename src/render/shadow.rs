@@ -3,16 +3,16 @@
 //!
 //! Project the mesh along the light's direction `ŝ` onto a grid in the plane across it. A ray
 //! from a point towards any direction in the cone climbs in `w = p·ŝ` and drifts across at most
-//! the cone's tangent times the scene's depth (plus the ray's start offset), `reach` cells each
-//! way. So each cell lists every triangle that could block a ray starting in it: with back-face
-//! culling only triangles facing away from the light (`n·ŝ` below `sin` of the cone's radius)
-//! can, and only those whose own cells lie within `reach`; with each, the highest `w` its plane
-//! reaches over the cells such a ray may cross. A point is shadowed exactly when one of its
+//! the cone's tangent times the scene's depth (plus the ray's start offset), `drift` metres. So
+//! each cell lists every triangle that could block a ray starting in it: with back-face culling
+//! only triangles facing away from the light (`n·ŝ` below `sin` of the cone's radius) can, and
+//! only those whose bounds come within `drift` of the cell; with each, the highest `w` its plane
+//! reaches over the cell widened by `drift`. A point is shadowed exactly when one of its
 //! cell's triangles that reaches above it (by more than the start offset) meets its ray, by the
 //! same `f32` Möller–Trumbore test the hierarchy uses; so the answer is the hierarchy's
 //! (`tests::grid_answers_as_the_hierarchy`: no disagreement in 18,002 rays), and a point whose
-//! list holds nothing high enough is lit without a single triangle test. The two grids of a VIS
-//! frame (Sun, Earth albedo direction) hold ≈ 520k entries each for the CloudSat-like target.
+//! list holds nothing high enough is lit without a single triangle test (7,345 of 10,403 lit
+//! points in `tests::clear_is_never_said_of_a_shadowed_point`).
 
 use nalgebra::Vector3;
 
@@ -126,19 +126,21 @@ impl ShadowGrid {
                     let gv = (du1 * dw2 - du2 * dw1) / det;
                     (gu, gv, c[0].2 - gu * c[0].0 - gv * c[0].1)
                 });
+                // The cells within `drift` of the triangle's bounds: a ray from any of them
+                // may reach it.
                 let footprint = Footprint {
-                    i0: ((u0 - origin.0) / cell).floor() as usize - reach,
-                    i1: (((u1 - origin.0) / cell).floor() as usize + reach).min(nx - 1),
-                    j0: ((v0 - origin.1) / cell).floor() as usize - reach,
-                    j1: (((v1 - origin.1) / cell).floor() as usize + reach).min(ny - 1),
+                    i0: ((u0 - drift - origin.0) / cell).floor() as usize,
+                    i1: (((u1 + drift - origin.0) / cell).floor() as usize).min(nx - 1),
+                    j0: ((v0 - drift - origin.1) / cell).floor() as usize,
+                    j1: (((v1 + drift - origin.1) / cell).floor() as usize).min(ny - 1),
                     wmax,
                     plane,
                 };
                 (id as u32, footprint)
             })
             .collect();
-        // Counts, offsets, then the entries: each cell lists the triangles whose own cells lie
-        // within `reach` of it.
+        // Counts, offsets, then the entries: each cell lists the triangles whose bounds come
+        // within `drift` of it.
         let mut start = vec![0u32; nx * ny + 1];
         for (_, f) in &footprints {
             for j in f.j0..=f.j1 {
@@ -152,17 +154,17 @@ impl ShadowGrid {
         }
         let mut fill: Vec<u32> = start[..nx * ny].to_vec();
         let mut blockers = vec![(0f32, 0u32); start[nx * ny] as usize];
-        let span = (2 * reach + 1) as f64 * cell;
+        let span = cell + 2.0 * drift;
         for (id, f) in &footprints {
             for j in f.j0..=f.j1 {
                 for i in f.i0..=f.i1 {
-                    // The plane's maximum over the cells a ray from this cell may cross is at
-                    // one of their corners (and never above the triangle's highest corner),
+                    // The plane's maximum over the cell widened by `drift` (where a ray from
+                    // the cell may go) is at one of its corners (and never above the triangle's highest corner),
                     // with a hair of slack for rounding.
                     let height = match f.plane {
                         Some((gu, gv, h)) => {
-                            let cu = origin.0 + (i - reach) as f64 * cell;
-                            let cv = origin.1 + (j - reach) as f64 * cell;
+                            let cu = origin.0 + i as f64 * cell - drift;
+                            let cv = origin.1 + j as f64 * cell - drift;
                             let hu = if gu > 0.0 { cu + span } else { cu };
                             let hv = if gv > 0.0 { cv + span } else { cv };
                             (gu * hu + gv * hv + h + 1e-9).min(f.wmax)
