@@ -6,6 +6,20 @@
 //! Run with `cargo bench --bench render`; `ci/bench-report` runs Blender 3.4 Cycles on the same
 //! job (same mesh, camera, Sun, resolution and samples, direct light only) and writes the ratio.
 //! The goal: ≥ 10 VIS frames/s at 1 spp, and ≥ 20× Cycles.
+//!
+//! Measured 2026-12-13 on the 2-core machine shared with other jobs (load 2.5–3 on 2 cores), the
+//! renderer before (main at 5da8b23) and after the shadow-grid blocker lists and the band-by-band
+//! raster + shading pass, then Cycles 3.4.1 on the same jobs, in one run (medians):
+//!
+//! | VIS 1024², shadow rays | before | after | Cycles | Cycles / after (before) |
+//! |---|---|---|---|---|
+//! | 1 spp, load ≈ 2.5 | 80.9 ms | 34.0 ms | 331 ms | 9.7× (4.1×) |
+//! | 4 spp, load ≈ 2.5 | 282 ms | 116 ms | 1236 ms | 10.7× (4.4×) |
+//! | 1 spp, load ≈ 3 | 126 ms | 70.5 ms | 433 ms | 6.1× (3.4×) |
+//! | 4 spp, load ≈ 3 | 458 ms | 192 ms | 1332 ms | 6.9× (2.9×) |
+//!
+//! The ratio moves with the other jobs' load (the earlier 87.7 ms against Cycles' 224 ms, 2.6×,
+//! was a quieter machine); the images are bit-identical to before. The 20× goal is not met.
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use vistir::render::cloudsat;

@@ -2,6 +2,16 @@
 //! procedural CloudSat-like target ([`target`]) and targets read from OBJ files ([`obj`]), the
 //! light of the Earth ([`earth`]), the ray tracer ([`bvh`], [`raster`] for camera visibility,
 //! [`trace`]), what each band sees ([`vis`], [`tir`]) and a scenario's frames ([`frame`]).
+//!
+//! **Speed** (`benches/render.rs`, VIS 1024² of `15m-range` frame 0, ≈ 229k target pixels, 2
+//! shared cores): 34 ms a frame at 1 spp and 116 ms at 4 spp, 9.7× and 10.7× faster than
+//! Blender 3.4 Cycles on the same job in the same run (load ≈ 2.5; 6–7× at load ≈ 3). Per frame,
+//! measured as CPU time: rasterising and shading band by band ≈ 24 ms at 1 spp without the
+//! lights' work, the two shadow grids and the per-triangle Earth albedo ≈ 7 ms, the rest
+//! (≈ 30 ms) the shading itself: per sample a GGX BRDF, a cone sample and two shadow queries
+//! (Sun: 163k facing points, 101k of them ruled clear by their grid cell without a triangle
+//! test; Earth albedo: 66k facing points, most shadowed), each answered from the cell's listed
+//! blockers.
 
 pub mod bvh;
 pub mod cycles;
