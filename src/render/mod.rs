@@ -9,7 +9,7 @@
 //! measured as CPU time: rasterising and shading band by band ≈ 24 ms at 1 spp without the
 //! lights' work, the two shadow grids and the per-triangle Earth albedo ≈ 7 ms, the rest
 //! (≈ 30 ms) the shading itself: per sample a GGX BRDF, a cone sample and two shadow queries
-//! (Sun: 163k facing points, 101k of them ruled clear by their grid cell without a triangle
+//! (Sun: 163k facing points, over 101k of them ruled clear by their grid cell without a triangle
 //! test; Earth albedo: 66k facing points, most shadowed), each answered from the cell's listed
 //! blockers.
 

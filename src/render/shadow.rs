@@ -298,7 +298,6 @@ mod tests {
     /// them shadowed).
     #[test]
     fn grid_answers_as_the_hierarchy() {
-        const DISAGREEMENTS_MAX: usize = 0; // the same triangles, the same f32 test
         let scene = Scene::new(cloudsat());
         let mesh = &scene.target.mesh;
         let mut rng = ChaCha8Rng::seed_from_u64(12);
@@ -342,6 +341,7 @@ mod tests {
         }
         println!("{checked} rays ({shadowed} shadowed): {disagree} disagreements");
         assert!(shadowed > checked / 10, "the cases must include shadows");
-        assert!(disagree <= DISAGREEMENTS_MAX, "{disagree} disagreements");
+        // None allowed: the same triangles meet the same f32 test.
+        assert_eq!(disagree, 0, "the grid and the hierarchy disagree");
     }
 }
