@@ -1,17 +1,21 @@
 //! The camera side of the ray tracer: one scene (a target and its hierarchy), pinhole views,
-//! jittered supersampling, and a parallel loop over tiles whose result does not depend on the
-//! number of threads.
+//! jittered supersampling, and a parallel loop over bands or tiles whose result does not depend
+//! on the number of threads.
 //!
 //! **Sampling.** Each pixel takes `samples_per_pixel` camera rays through jittered positions in
 //! its footprint (a box filter of one pixel): a jittered `m × m` grid when the count is a square,
 //! otherwise `n`-rooks strata. Every random number is a hash of (seed, pixel, sample,
 //! dimension), so any tile may be traced by any thread in any order and the image is the same.
 //! **Culling.** Rays outside the projection of the target's bounding box are not traced.
+//! **Work.** With rasterised visibility each band of [`super::raster::BAND_ROWS`] rows is
+//! rasterised and then shaded by one thread while its samples (stream, position, hit) are still
+//! in cache; the hierarchy's path goes tile by tile ([`TILE`]). Either way a pixel's samples are
+//! summed in order, so the image does not depend on the schedule.
 
 use nalgebra::{Isometry3, Vector3};
 use rayon::prelude::*;
 
-use super::bvh::{Bvh, Ray};
+use super::bvh::{Bvh, Ray, Tri};
 use super::mesh::TargetModel;
 use crate::camera::Intrinsics;
 use crate::frames::{Cam, Pose, Target};
@@ -27,6 +31,8 @@ pub struct Scene {
     pub bvh: Bvh,
     /// Unit outward normal of each triangle.
     normals: Vec<Vector3<f64>>,
+    /// Each triangle laid out for ray tests, in the mesh's order (for the shadow grids).
+    tris: Vec<Tri>,
 }
 
 impl Scene {
@@ -35,10 +41,14 @@ impl Scene {
         let normals = (0..target.mesh.triangles.len())
             .map(|i| target.mesh.normal(i))
             .collect();
+        let tris = (0..target.mesh.triangles.len())
+            .map(|i| Tri::new(&target.mesh, i))
+            .collect();
         Self {
             target,
             bvh,
             normals,
+            tris,
         }
     }
 
@@ -46,8 +56,8 @@ impl Scene {
         self.normals[triangle]
     }
 
-    /// [`Self::shadowed`], first asking `grid` (made for rays around `dir`) whether the point is
-    /// certainly clear.
+    /// [`Self::shadowed`], asking only the triangles `grid` (made for rays around `dir`) lists
+    /// as possible blockers of the point; the same answer.
     pub fn shadowed_with(
         &self,
         grid: Option<&super::shadow::ShadowGrid>,
@@ -55,10 +65,9 @@ impl Scene {
         normal: &Vector3<f64>,
         dir: &Vector3<f64>,
     ) -> bool {
-        if grid.is_some_and(|g| g.clear(point)) {
-            return false;
-        }
-        self.shadowed(point, normal, dir)
+        let ray = shadow_ray(point, normal, dir);
+        grid.and_then(|g| g.occluded(point, &ray, &self.tris))
+            .unwrap_or_else(|| self.bvh.occluded(&ray))
     }
 
     /// A [`super::shadow::ShadowGrid`] of this scene for shadow rays within `cone_radius` of
@@ -81,13 +90,18 @@ impl Scene {
         normal: &Vector3<f64>,
         dir: &Vector3<f64>,
     ) -> bool {
-        let o = point + normal * SHADOW_OFFSET_M;
-        self.bvh.occluded(&Ray {
-            origin: [o.x as f32, o.y as f32, o.z as f32],
-            dir: [dir.x as f32, dir.y as f32, dir.z as f32],
-            t_min: 0.0,
-            t_max: f32::INFINITY,
-        })
+        self.bvh.occluded(&shadow_ray(point, normal, dir))
+    }
+}
+
+/// The shadow ray from `point` (offset off its surface along `normal`) towards `dir`.
+fn shadow_ray(point: &Vector3<f64>, normal: &Vector3<f64>, dir: &Vector3<f64>) -> Ray {
+    let o = point + normal * SHADOW_OFFSET_M;
+    Ray {
+        origin: [o.x as f32, o.y as f32, o.z as f32],
+        dir: [dir.x as f32, dir.y as f32, dir.z as f32],
+        t_min: 0.0,
+        t_max: f32::INFINITY,
     }
 }
 
@@ -150,12 +164,23 @@ pub fn mix64(mut z: u64) -> u64 {
 
 impl SampleRng {
     pub fn new(seed: u64, pixel: u64, sample: u64) -> Self {
+        Self::from_hashes(Self::seed_hash(seed), Self::pixel_hash(pixel), sample)
+    }
+
+    /// The part of the state that depends on the seed alone.
+    fn seed_hash(seed: u64) -> u64 {
+        mix64(seed ^ 0x005e_ed0f_u64.rotate_left(40))
+    }
+
+    /// The part of the state that depends on the pixel alone.
+    fn pixel_hash(pixel: u64) -> u64 {
+        mix64(pixel.wrapping_add(1))
+    }
+
+    /// [`Self::new`] from the seed's and the pixel's hashes, computed once for many samples.
+    fn from_hashes(seed_hash: u64, pixel_hash: u64, sample: u64) -> Self {
         Self {
-            state: mix64(
-                mix64(seed ^ 0x005e_ed0f_u64.rotate_left(40))
-                    ^ mix64(pixel.wrapping_add(1))
-                    ^ sample.wrapping_mul(0x9e37_79b9_7f4a_7c15),
-            ),
+            state: mix64(seed_hash ^ pixel_hash ^ sample.wrapping_mul(0x9e37_79b9_7f4a_7c15)),
         }
     }
 
@@ -231,10 +256,10 @@ fn rooks(seed: u64, pixel: u64, n: u32, out: &mut [u32]) {
     }
 }
 
-/// Sub-pixel offset in [−½, ½)² of sample `s` of `n`; draws two numbers from `rng`.
-fn jitter(s: u32, n: u32, rng: &mut SampleRng, rooks: &[u32]) -> (f64, f64) {
+/// Sub-pixel offset in [−½, ½)² of sample `s` of `n` (`m = round(√n)`); draws two numbers from
+/// `rng`.
+fn jitter(s: u32, n: u32, m: u32, rng: &mut SampleRng, rooks: &[u32]) -> (f64, f64) {
     let (a, b) = (rng.uniform(), rng.uniform());
-    let m = (n as f64).sqrt().round() as u32;
     if m * m == n {
         let (i, j) = (s % m, s / m);
         (
@@ -255,8 +280,12 @@ pub(super) struct PixelSampler<'a> {
     sampling: &'a Sampling,
     width: usize,
     n: u32,
+    /// `round(√n)`.
+    m: u32,
     square: bool,
     rooks: Vec<u32>,
+    seed_hash: u64,
+    pixel_hash: u64,
     pixel: u64,
     xy: (usize, usize),
 }
@@ -270,8 +299,11 @@ impl<'a> PixelSampler<'a> {
             sampling,
             width,
             n,
+            m,
             square: m * m == n,
             rooks: vec![0; n as usize],
+            seed_hash: SampleRng::seed_hash(sampling.seed),
+            pixel_hash: SampleRng::pixel_hash(0),
             pixel: 0,
             xy: (0, 0),
         }
@@ -281,6 +313,7 @@ impl<'a> PixelSampler<'a> {
     pub(super) fn pixel(&mut self, x: usize, y: usize) {
         self.pixel = (y * self.width + x) as u64;
         self.xy = (x, y);
+        self.pixel_hash = SampleRng::pixel_hash(self.pixel);
         if !self.square {
             rooks(self.sampling.seed, self.pixel, self.n, &mut self.rooks);
         }
@@ -289,8 +322,8 @@ impl<'a> PixelSampler<'a> {
     /// The random stream of sample `s` of the current pixel after its jitter, and the jittered
     /// pixel position.
     pub(super) fn sample(&self, s: u32) -> (SampleRng, f64, f64) {
-        let mut rng = SampleRng::new(self.sampling.seed, self.pixel, s as u64);
-        let (du, dv) = jitter(s, self.n, &mut rng, &self.rooks);
+        let mut rng = SampleRng::from_hashes(self.seed_hash, self.pixel_hash, s as u64);
+        let (du, dv) = jitter(s, self.n, self.m, &mut rng, &self.rooks);
         (rng, self.xy.0 as f64 + du, self.xy.1 as f64 + dv)
     }
 }
@@ -335,12 +368,63 @@ where
     let rot = iso.rotation.to_rotation_matrix().into_inner();
     let rect = target_rect(scene, view);
     let (x0, y0, x1, y1) = rect;
+    let mut radiance = GrayF32::new(w, h);
+    let mut coverage = GrayF32::new(w, h);
     let raster = match visibility {
         Visibility::Raster if x1 > x0 && y1 > y0 => {
-            super::raster::visibility(scene, &k, &origin, &rot, rect, sampling)
+            super::raster::Rasterizer::new(scene, &k, &origin, &rot, rect, sampling)
         }
         _ => None,
     };
+    // The radiance a sample carries back, given its hit.
+    let sample_radiance = |hit: (f64, usize), u: f64, v: f64, rng: &mut SampleRng| {
+        let d_cam = Vector3::new((u - k.cx) / k.fx, (v - k.cy) / k.fy, 1.0);
+        let d = (rot * d_cam).normalize();
+        let (t, tri) = hit;
+        let tr = &scene.target.mesh.triangles[tri];
+        let surface = SurfaceHit {
+            triangle: tri,
+            material: tr.material as usize,
+            part: tr.part as usize,
+            point: origin + d * t,
+            normal: scene.normals[tri],
+            to_camera: -d,
+        };
+        shade(&surface, rng)
+    };
+    if let Some(raster) = raster {
+        // Each band is rasterised and shaded by one thread while its samples are in cache.
+        let chunk = super::raster::BAND_ROWS * w;
+        radiance.data_mut()[y0 * w..y1 * w]
+            .par_chunks_mut(chunk)
+            .zip(coverage.data_mut()[y0 * w..y1 * w].par_chunks_mut(chunk))
+            .enumerate()
+            .for_each(|(b, (rad, cov))| {
+                let mut band = Vec::new();
+                raster.band(b, &mut band);
+                for (yy, _) in raster.band_rows(b).enumerate() {
+                    for x in x0..x1 {
+                        let base = (yy * (x1 - x0) + (x - x0)) * n as usize;
+                        let (mut sum, mut hits) = (0f64, 0u32);
+                        for sample in &band[base..base + n as usize] {
+                            if let Some((t, tri)) = sample.hit {
+                                let mut rng = sample.rng;
+                                sum += sample_radiance(
+                                    (t, tri as usize),
+                                    sample.u,
+                                    sample.v,
+                                    &mut rng,
+                                ) as f64;
+                                hits += 1;
+                            }
+                        }
+                        rad[yy * w + x] = (sum / n as f64) as f32;
+                        cov[yy * w + x] = hits as f32 / n as f32;
+                    }
+                }
+            });
+        return Traced { radiance, coverage };
+    }
     let tiles: Vec<(usize, usize)> = (y0..y1)
         .step_by(TILE)
         .flat_map(|ty| (x0..x1).step_by(TILE).map(move |tx| (tx, ty)))
@@ -358,37 +442,20 @@ where
                     sampler.pixel(x, y);
                     let (mut sum, mut hits) = (0f64, 0u32);
                     for s in 0..n {
-                        // A sample the rasteriser saw miss needs nothing more.
-                        let seen = raster.as_ref().map(|vis| vis.get(x, y, s as usize));
-                        if seen == Some(None) {
-                            continue;
-                        }
                         let (mut rng, u, v) = sampler.sample(s);
                         let d_cam = Vector3::new((u - k.cx) / k.fx, (v - k.cy) / k.fy, 1.0);
                         let d = (rot * d_cam).normalize();
-                        let hit = match seen {
-                            Some(hit) => hit.map(|(t, tri)| (t, tri as usize)),
-                            None => scene
-                                .bvh
-                                .closest(&Ray {
-                                    origin: [origin.x as f32, origin.y as f32, origin.z as f32],
-                                    dir: [d.x as f32, d.y as f32, d.z as f32],
-                                    t_min: 0.0,
-                                    t_max: f32::INFINITY,
-                                })
-                                .map(|h| (h.t as f64, h.triangle as usize)),
-                        };
-                        if let Some((t, tri)) = hit {
-                            let tr = &scene.target.mesh.triangles[tri];
-                            let surface = SurfaceHit {
-                                triangle: tri,
-                                material: tr.material as usize,
-                                part: tr.part as usize,
-                                point: origin + d * t,
-                                normal: scene.normals[tri],
-                                to_camera: -d,
-                            };
-                            sum += shade(&surface, &mut rng) as f64;
+                        let hit = scene
+                            .bvh
+                            .closest(&Ray {
+                                origin: [origin.x as f32, origin.y as f32, origin.z as f32],
+                                dir: [d.x as f32, d.y as f32, d.z as f32],
+                                t_min: 0.0,
+                                t_max: f32::INFINITY,
+                            })
+                            .map(|h| (h.t as f64, h.triangle as usize));
+                        if let Some(hit) = hit {
+                            sum += sample_radiance(hit, u, v, &mut rng) as f64;
                             hits += 1;
                         }
                     }
@@ -399,8 +466,6 @@ where
             (tx, ty, rad, cov)
         })
         .collect();
-    let mut radiance = GrayF32::new(w, h);
-    let mut coverage = GrayF32::new(w, h);
     for (tx, ty, rad, cov) in traced {
         let tw = (x1 - tx).min(TILE);
         for (yy, (rrow, crow)) in rad.chunks(tw).zip(cov.chunks(tw)).enumerate() {
