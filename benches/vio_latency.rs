@@ -13,8 +13,20 @@
 //! * criterion's `push_frame_1thread`: one iteration is one frame pushed into a VIO whose
 //!   window is full; when the frames run out the VIO is rebuilt and warmed (untimed).
 //!
-//! Run with `cargo bench --bench vio_latency`. Figures are in the module doc of `slam::vio`
-//! and in the closing notes (load average beside them: the machine's 2 cores are shared).
+//! Run with `cargo bench --bench vio_latency`.
+//!
+//! Measured (load average ≈ 3 on the shared 2 cores; ~212 tracks carried into each frame):
+//!
+//! | | median | p90 | max |
+//! |---|---|---|---|
+//! | `push_frame`, frontend + backend, one pass | 51.9 ms | 67.5 ms | 68.8 ms |
+//! | frontend alone, one pass | 10.4 ms | 11.0 ms | 12.5 ms |
+//! | criterion `push_frame_1thread` (mean of samples) | 50.1 ms | | |
+//!
+//! Issue #6 asks ≤ 30 ms: not met. The backend (smoother update with its LM trials, each a
+//! Schur elimination of ~200 landmarks into the ~400-scalar window, plus the map's
+//! descriptors) is ~40 ms of it. Before this bench's first run the backend kept gtsam's landmark
+//! rule and its sparse solve: 1171 ms median per frame, frontend 16 ms.
 
 use std::time::{Duration, Instant};
 

@@ -511,5 +511,13 @@ fn write_outputs(
         dir.join("vio.json"),
         serde_json::to_string_pretty(&summary)?,
     )?;
+    // Apart from estimate.csv, which is reproducible: timings are not.
+    write_file(&dir.join("latency.csv"), |w| {
+        writeln!(w, "frame,latency_ms")?;
+        for (i, ms) in run.latency_ms.iter().enumerate() {
+            writeln!(w, "{},{ms:.3}", first + i)?;
+        }
+        Ok(())
+    })?;
     Ok(())
 }
