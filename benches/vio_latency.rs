@@ -2,7 +2,7 @@
 //! rendered 1024×1024 VIS frames of the `15m-range` scenario, with the scenario's noisy IMU, on
 //! one core (a rayon pool of 1) — issue #6's goal: median ≤ 30 ms with ~300 tracked features.
 //!
-//! Setup (untimed): the scenario's truth, [`FRAMES`] VIS frames rendered as `vistir render`
+//! Setup (untimed): the scenario's truth, [`BENCH_FRAMES`] VIS frames rendered as `vistir render`
 //! renders them, each conditioned as `vistir vio --modality vis` conditions it (threshold mask,
 //! masking, CLAHE). Then:
 //!
@@ -44,8 +44,10 @@ use vistir::slam::preintegration::PreintegrationParams;
 use vistir::slam::synthetic::initial_from_truth;
 use vistir::slam::vio::{Vio, VioParams};
 
-/// Frames rendered (10 s apart, every one a keyframe at the scenarios' 0.1 Hz).
-const FRAMES: usize = 48;
+/// Frames rendered (10 s apart, every one a keyframe at the scenarios' 0.1 Hz) when
+/// benchmarking; `cargo test --all-targets` runs the bench once as a test, on [`TEST_FRAMES`].
+const BENCH_FRAMES: usize = 48;
+const TEST_FRAMES: usize = WARMUP + 2;
 /// Frames pushed before timing starts: the smoother's window (25 keyframes) fills.
 const WARMUP: usize = 26;
 
@@ -57,7 +59,7 @@ struct Sequence {
     frames: Vec<(f64, GrayU8, GrayU8, Vec<ImuSample>)>,
 }
 
-fn sequence() -> Sequence {
+fn sequence(n_frames: usize) -> Sequence {
     let scenario = Scenario::resolve("15m-range").expect("built-in scenario");
     let truth = generate_truth(&scenario, |_| {}).expect("truth");
     let renderer = ScenarioRenderer::new(&scenario, &truth, cloudsat()).expect("renderer");
@@ -69,7 +71,7 @@ fn sequence() -> Sequence {
     .measure_all(&truth.imu());
     let per = truth.imu_per_frame;
     let pre = PreprocessParams::default();
-    let frames = (0..FRAMES)
+    let frames = (0..n_frames)
         .map(|k| {
             let raw = renderer.render(k, Bands::Vis).expect("render");
             let vis = raw.vis.expect("VIS band").sensor.image;
@@ -134,7 +136,13 @@ fn summary(name: &str, mut ms: Vec<f64>) {
 }
 
 fn vio_latency(c: &mut Criterion) {
-    let seq = sequence();
+    let benchmarking = std::env::args().any(|a| a == "--bench");
+    let n_frames = if benchmarking {
+        BENCH_FRAMES
+    } else {
+        TEST_FRAMES
+    };
+    let seq = sequence(n_frames);
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(1)
         .build()
@@ -145,7 +153,7 @@ fn vio_latency(c: &mut Criterion) {
         let mut vio = seq.vio();
         let mut total = Vec::new();
         let mut tracks = Vec::new();
-        for k in 0..FRAMES {
+        for k in 0..n_frames {
             let start = Instant::now();
             let (t, img, mask, imu) = &seq.frames[k];
             let est = vio
@@ -165,7 +173,7 @@ fn vio_latency(c: &mut Criterion) {
         .expect("frontend");
         let mut front_ms = Vec::new();
         let mut all_imu: Vec<ImuSample> = Vec::new();
-        for k in 0..FRAMES {
+        for k in 0..n_frames {
             let (t, img, mask, imu) = &seq.frames[k];
             all_imu.extend(imu.iter().copied());
             let rot = (k > 0).then(|| {
@@ -197,12 +205,12 @@ fn vio_latency(c: &mut Criterion) {
     let mut group = c.benchmark_group("vio_15m_range_vis_1024");
     group.sample_size(20);
     let mut vio = seq.vio();
-    let mut next = FRAMES;
+    let mut next = n_frames;
     group.bench_function("push_frame_1thread", |b| {
         b.iter_custom(|iters| {
             let mut spent = Duration::ZERO;
             for _ in 0..iters {
-                if next == FRAMES {
+                if next == n_frames {
                     vio = seq.vio();
                     for k in 0..WARMUP {
                         pool.install(|| seq.push(&mut vio, k));
