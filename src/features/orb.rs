@@ -299,10 +299,32 @@ pub fn orb_describe(
             && p[0].round_ties_even() <= w as f32 - 1.0 - margin
             && p[1].round_ties_even() <= h as f32 - 1.0 - margin
     };
-    if !points.iter().any(inside) {
+    let pixel = |p: &[f32; 2]| {
+        (
+            p[0].round_ties_even() as usize,
+            p[1].round_ties_even() as usize,
+        )
+    };
+    let Some((x_lo, y_lo, x_hi, y_hi)) = points.iter().filter(|p| inside(p)).map(pixel).fold(
+        None,
+        |b: Option<(usize, usize, usize, usize)>, (x, y)| {
+            Some(b.map_or((x, y, x, y), |(a, b, c, d)| {
+                (a.min(x), b.min(y), c.max(x), d.max(y))
+            }))
+        },
+    ) else {
         return Ok(vec![None; points.len()]);
-    }
-    let level = build_pyramid(img, None, &[1.0], &[(w, h)], 0, params.border())
+    };
+    // Only the points' box grown by the margin is read: the orientation disc and the rotated
+    // pattern stay inside it, and the blur they read is more than its 3 px from its edge, so
+    // every value is the whole image's (the test against `orb_detect_and_compute` checks it).
+    let m = margin as usize;
+    let (x0, y0) = (x_lo - m, y_lo - m);
+    let (cw, ch) = ((x_hi + m + 1).min(w) - x0, (y_hi + m + 1).min(h) - y0);
+    let crop = img
+        .crop(x0, y0, cw, ch)
+        .expect("the box lies inside the image");
+    let level = build_pyramid(&crop, None, &[1.0], &[(cw, ch)], 0, params.border())
         .pop()
         .expect("one level");
     let view = level.view();
@@ -312,10 +334,8 @@ pub fn orb_describe(
         .iter()
         .map(|p| {
             inside(p).then(|| {
-                let (x, y) = (
-                    p[0].round_ties_even() as usize,
-                    p[1].round_ties_even() as usize,
-                );
+                let (x, y) = pixel(p);
+                let (x, y) = (x - x0, y - y0);
                 (x, y, ic_angle(&view, x, y, half, &umax))
             })
         })
@@ -798,6 +818,14 @@ mod tests {
             compared >= 10,
             "only {compared} level-0 keypoints inside the margin"
         );
+        // One point alone reads the tightest box around it: the same descriptor.
+        for (k, pt) in pts.iter().enumerate() {
+            assert_eq!(
+                orb_describe(&img, &[*pt], &p).unwrap(),
+                vec![got[k]],
+                "point {k} alone"
+            );
+        }
         // Off-image, non-finite and empty input: no descriptor, no panic.
         let odd = orb_describe(&img, &[[f32::NAN, 5.0], [-3.0, 50.0], [80.0, 1e9]], &p).unwrap();
         assert_eq!(odd, vec![None, None, None]);
