@@ -23,6 +23,8 @@
 //! | frontend alone, one pass | 10.4 ms | 11.0 ms | 12.5 ms |
 //! | criterion `push_frame_1thread` (mean of samples) | 50.1 ms | | |
 //!
+//! A second run (load ≈ 1.6) gave 53.6 / 69.2 / 93.9 ms, frontend 10.1 ms, criterion 50.0 ms.
+//!
 //! Issue #6 asks ≤ 30 ms: not met. The backend (smoother update with its LM trials, each a
 //! Schur elimination of ~200 landmarks into the ~400-scalar window, plus the map's
 //! descriptors) is ~40 ms of it. Before this bench's first run the backend kept gtsam's landmark
