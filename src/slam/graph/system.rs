@@ -138,10 +138,19 @@ fn add_at_b(a: &DMatrix<f64>, b: &DMatrix<f64>, out: &mut faer::Mat<f64>, r0: us
 
 impl Assembly {
     pub fn new(ord: &Ordering, lins: &[Linearized]) -> Result<Self, GraphError> {
+        Self::with_dense_limit(ord, lins, DENSE_MAX_DIM)
+    }
+
+    /// [`Assembly::new`] with another dense/sparse switch (tests run both paths on one graph).
+    pub fn with_dense_limit(
+        ord: &Ordering,
+        lins: &[Linearized],
+        dense_max_dim: usize,
+    ) -> Result<Self, GraphError> {
         let ne = ord.eliminated.len();
         let n = ord.n_reduced;
         let mut a = Assembly {
-            hcc: if n <= DENSE_MAX_DIM {
+            hcc: if n <= dense_max_dim {
                 Reduced::Dense(faer::Mat::zeros(n, n))
             } else {
                 Reduced::Blocks(BTreeMap::new())
@@ -273,9 +282,10 @@ impl Assembly {
                     rhs[ka.offset + r] += yg[a][r];
                 }
                 for kb in &links[a..] {
+                    // Rows and columns past the variables' dimensions are zero and unused.
+                    let blk = y[a] * kb.w.transpose();
                     match &mut s {
                         Reduced::Dense(m) => {
-                            let blk = y[a] * kb.w.transpose();
                             for c in 0..kb.dim {
                                 let col = &mut m.col_as_slice_mut(kb.offset + c)
                                     [ka.offset..ka.offset + ka.dim];
@@ -290,11 +300,7 @@ impl Assembly {
                                 .or_insert_with(|| DMatrix::zeros(ka.dim, kb.dim));
                             for c in 0..kb.dim {
                                 for r in 0..ka.dim {
-                                    let mut v = 0.0;
-                                    for t in 0..3 {
-                                        v += y[a][(r, t)] * kb.w[(c, t)];
-                                    }
-                                    e[(r, c)] -= v;
+                                    e[(r, c)] -= blk[(r, c)];
                                 }
                             }
                         }

@@ -344,6 +344,45 @@ fn schur_and_full_solves_agree() {
     assert!(ra.final_cost < 0.05 * ra.initial_cost);
 }
 
+/// Dense and sparse factorisations of the same reduced system: the same step up to rounding
+/// (measured 2.5e-14 of the step's largest component).
+const DENSE_SPARSE_TOL: f64 = 1e-12;
+
+#[test]
+fn dense_and_sparse_reduced_solves_agree() {
+    use super::system::{Assembly, Ordering};
+    let (g, v) = small_graph(5);
+    let lins: Vec<_> = g
+        .factors()
+        .iter()
+        .map(|f| linearize_factor(f.as_ref(), &v))
+        .collect::<Result<_, _>>()
+        .unwrap();
+    let ord = Ordering::new(&v, &lins, true);
+    assert!(ord.n_eliminated() > 0 && ord.n_reduced() > 0);
+    let dense = Assembly::new(&ord, &lins)
+        .unwrap()
+        .solve(&ord, 1e-3)
+        .unwrap();
+    let sparse = Assembly::with_dense_limit(&ord, &lins, 0)
+        .unwrap()
+        .solve(&ord, 1e-3)
+        .unwrap();
+    let scale = dense.dc.iter().fold(0.0f64, |m, x| m.max(x.abs()));
+    let mut worst = 0.0f64;
+    for k in v.keys() {
+        let (a, b) = (
+            dense.delta(&ord, k).unwrap(),
+            sparse.delta(&ord, k).unwrap(),
+        );
+        for (x, y) in a.iter().zip(b) {
+            worst = worst.max((x - y).abs() / scale);
+        }
+    }
+    eprintln!("dense vs sparse reduced solve: worst {worst:.2e} of the step's largest component");
+    assert!(scale > 0.0 && worst <= DENSE_SPARSE_TOL);
+}
+
 #[test]
 fn whitening_matches_the_covariance() {
     let mut rng = ChaCha8Rng::seed_from_u64(9);
