@@ -7,77 +7,14 @@
 use std::time::Instant;
 
 use nalgebra::{Matrix3, Rotation3, Vector3};
-use rand::{Rng, SeedableRng};
-use rand_chacha::ChaCha8Rng;
-use vistir::camera::Intrinsics;
 use vistir::frames::{Cam, Rot3};
 use vistir::imgproc::GrayU8;
-use vistir::imgproc::warp::{Interpolation, warp_perspective_u8};
 use vistir::slam::frontend::{Frontend, FrontendParams, Verification, gyro_rotation};
 use vistir::slam::{FrameObservations, TrackId};
 
-const W: usize = 320;
-const H: usize = 240;
-const F_PX: f64 = 400.0;
-/// The texture canvas: three times the view, so warped views never see its edge.
-const BASE_W: usize = 3 * W;
-const BASE_H: usize = 3 * H;
-/// Depth of the textured plane (m), fronto-parallel to the first camera.
-const PLANE_DEPTH_M: f64 = 5.0;
+mod plane_scene;
 
-fn intrinsics() -> Intrinsics {
-    Intrinsics {
-        fx: F_PX,
-        fy: F_PX,
-        cx: (W as f64 - 1.0) / 2.0,
-        cy: (H as f64 - 1.0) / 2.0,
-        width: W as u32,
-        height: H as u32,
-    }
-}
-
-fn base_k() -> Matrix3<f64> {
-    Matrix3::new(
-        F_PX,
-        0.0,
-        (BASE_W as f64 - 1.0) / 2.0,
-        0.0,
-        F_PX,
-        (BASE_H as f64 - 1.0) / 2.0,
-        0.0,
-        0.0,
-        1.0,
-    )
-}
-
-/// Random axis-aligned rectangles of random grey on a mid-grey ground, then a 3×3 box blur
-/// (edges a pixel or two wide, as a real optic gives).
-fn mondrian(seed: u64) -> GrayU8 {
-    let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    let mut img = vec![110u8; BASE_W * BASE_H];
-    for _ in 0..4000 {
-        let (rw, rh) = (rng.random_range(6..36), rng.random_range(6..36));
-        let (x0, y0) = (
-            rng.random_range(0..BASE_W - rw),
-            rng.random_range(0..BASE_H - rh),
-        );
-        let v: u8 = rng.random_range(20..235);
-        for y in y0..y0 + rh {
-            img[y * BASE_W + x0..y * BASE_W + x0 + rw].fill(v);
-        }
-    }
-    GrayU8::from_fn(BASE_W, BASE_H, |x, y| {
-        let mut s = 0u32;
-        for dy in -1i32..=1 {
-            for dx in -1i32..=1 {
-                let xx = (x as i32 + dx).clamp(0, BASE_W as i32 - 1) as usize;
-                let yy = (y as i32 + dy).clamp(0, BASE_H as i32 - 1) as usize;
-                s += img[yy * BASE_W + xx] as u32;
-            }
-        }
-        ((s + 4) / 9) as u8
-    })
-}
+use plane_scene::{H, W, intrinsics, mondrian};
 
 /// A camera pose relative to the first camera: cam_from_cam0 = (R, t).
 #[derive(Clone, Copy)]
@@ -93,12 +30,9 @@ impl CamPose {
             t: Vector3::zeros(),
         }
     }
-    /// Pixels of camera 0 → pixels of this camera for the plane z = PLANE_DEPTH_M of camera 0:
-    /// K (R + t nᵀ/d) K⁻¹.
+    /// Pixels of camera 0 → pixels of this camera ([`plane_scene::pixels_from_cam0`]).
     fn pixels_from_cam0(&self) -> Matrix3<f64> {
-        let k = intrinsics().matrix();
-        let n = Vector3::z();
-        k * (self.r.matrix() + self.t * n.transpose() / PLANE_DEPTH_M) * k.try_inverse().unwrap()
+        plane_scene::pixels_from_cam0(&self.r, &self.t)
     }
     /// cam_i_from_cam_j with i = `prev`, j = self (what the frontend takes).
     fn rotation_since(&self, prev: &CamPose) -> Rot3<Cam, Cam> {
@@ -108,10 +42,7 @@ impl CamPose {
 
 /// The view of the texture plane from `pose`.
 fn view(base: &GrayU8, pose: &CamPose) -> GrayU8 {
-    // Base canvas pixels are camera-0 pixels shifted by the canvas centre.
-    let cam0_from_base = intrinsics().matrix() * base_k().try_inverse().unwrap();
-    let h = pose.pixels_from_cam0() * cam0_from_base;
-    warp_perspective_u8(base, &h, W, H, Interpolation::Linear, 0).unwrap()
+    plane_scene::view(base, &pose.r, &pose.t)
 }
 
 fn apply(h: &Matrix3<f64>, p: &nalgebra::Vector2<f64>) -> nalgebra::Vector2<f64> {

@@ -9,27 +9,21 @@
 //! again: with relocalisation the pose snaps back to the map; without it the drift stays.
 //! `--nocapture` prints the per-frame errors.
 
-use nalgebra::{Matrix3, Vector3 as Na3};
-use rand::{Rng, SeedableRng};
+use nalgebra::{Rotation3, Vector3 as Na3};
+use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
-use vistir::camera::Intrinsics;
 use vistir::frames::{Cam, Point3, Pose, Rot3, Target, Vector3};
 use vistir::imgproc::GrayU8;
-use vistir::imgproc::warp::{Interpolation, warp_perspective_u8};
 use vistir::imu::{Accel, Gyro, ImuNoiseParams, ImuSample, NavState};
 use vistir::slam::FrameEstimate;
 use vistir::slam::preintegration::{ImuBias, PreintegrationParams};
 use vistir::slam::vio::{FrameStats, InitialSigmas, RelocParams, Vio, VioInitial, VioParams};
 
-const W: usize = 320;
-const H: usize = 240;
-const F_PX: f64 = 400.0;
-/// The texture canvas: three times the view, so warped views never see its edge.
-const BASE_W: usize = 3 * W;
-const BASE_H: usize = 3 * H;
-/// Depth of the textured plane (m), fronto-parallel to the camera.
-const PLANE_DEPTH_M: f64 = 5.0;
+mod plane_scene;
+
+use plane_scene::{H, W, intrinsics, mondrian};
+
 const FRAME_PERIOD_S: f64 = 10.0;
 const IMU_RATE_HZ: f64 = 10.0;
 /// Camera velocity in `Target` (= the first camera's axes), m/s.
@@ -53,46 +47,6 @@ const ACCEL_BIAS_SIGMA: f64 = 1e-3;
 const ACCEL_NOISE_DENSITY: f64 = 1e-5;
 const GYRO_NOISE_DENSITY: f64 = 1e-6;
 
-fn intrinsics() -> Intrinsics {
-    Intrinsics {
-        fx: F_PX,
-        fy: F_PX,
-        cx: (W as f64 - 1.0) / 2.0,
-        cy: (H as f64 - 1.0) / 2.0,
-        width: W as u32,
-        height: H as u32,
-    }
-}
-
-/// Random axis-aligned rectangles of random grey on a mid-grey ground, then a 3×3 box blur
-/// (as `tests/frontend.rs` builds it).
-fn mondrian(seed: u64) -> GrayU8 {
-    let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    let mut img = vec![110u8; BASE_W * BASE_H];
-    for _ in 0..4000 {
-        let (rw, rh) = (rng.random_range(6..36), rng.random_range(6..36));
-        let (x0, y0) = (
-            rng.random_range(0..BASE_W - rw),
-            rng.random_range(0..BASE_H - rh),
-        );
-        let v: u8 = rng.random_range(20..235);
-        for y in y0..y0 + rh {
-            img[y * BASE_W + x0..y * BASE_W + x0 + rw].fill(v);
-        }
-    }
-    GrayU8::from_fn(BASE_W, BASE_H, |x, y| {
-        let mut s = 0u32;
-        for dy in -1i32..=1 {
-            for dx in -1i32..=1 {
-                let xx = (x as i32 + dx).clamp(0, BASE_W as i32 - 1) as usize;
-                let yy = (y as i32 + dy).clamp(0, BASE_H as i32 - 1) as usize;
-                s += img[yy * BASE_W + xx] as u32;
-            }
-        }
-        ((s + 4) / 9) as u8
-    })
-}
-
 /// Camera centre at time t (no rotation: camera axes are `Target` axes).
 fn centre(t: f64) -> Na3<f64> {
     Na3::from(VELOCITY) * t
@@ -103,25 +57,10 @@ fn truth_pose(t: f64) -> Pose<Target, Cam> {
     Pose::new(Rot3::identity(), Point3::new(c.x, c.y, c.z))
 }
 
-/// The view of the texture plane from the camera at time `t`: pixels of camera 0 → pixels of
-/// this camera for the plane z = d is K (I + t nᵀ/d) K⁻¹ with t = −centre.
+/// The view of the texture plane from the camera at time `t` (axes those of camera 0, centre
+/// [`centre`]): cam_from_cam0 = (I, −centre).
 fn view(base: &GrayU8, t: f64) -> GrayU8 {
-    let k = intrinsics().matrix();
-    let base_k = Matrix3::new(
-        F_PX,
-        0.0,
-        (BASE_W as f64 - 1.0) / 2.0,
-        0.0,
-        F_PX,
-        (BASE_H as f64 - 1.0) / 2.0,
-        0.0,
-        0.0,
-        1.0,
-    );
-    let shift = -centre(t) * Na3::z().transpose() / PLANE_DEPTH_M;
-    let pixels_from_cam0 = k * (Matrix3::identity() + shift) * k.try_inverse().unwrap();
-    let h = pixels_from_cam0 * k * base_k.try_inverse().unwrap();
-    warp_perspective_u8(base, &h, W, H, Interpolation::Linear, 0).unwrap()
+    plane_scene::view(base, &Rotation3::identity(), &-centre(t))
 }
 
 /// The IMU of the whole run: zero true acceleration and rate, plus the bias and seeded noise.
