@@ -11,8 +11,11 @@
 use std::arch::x86_64::*;
 
 use super::super::pyramid::Level;
-use super::sse2::{PREFETCH_ROWS, prefetch, taps_u8, weight_pairs};
-use super::{DerivRows, FLT_SCALE, Scratch, W_BITS, bilinear, padded_index};
+use super::sse2::{
+    PREFETCH_ROWS, mismatch_result, mismatch_tail, prefetch, taps_u8, template_result,
+    template_tail, weight_pairs,
+};
+use super::{DerivRows, Scratch, W_BITS, padded_index};
 
 /// The 14-bit weight pairs of [`weight_pairs`] in both halves of a 256-bit register.
 #[inline]
@@ -107,15 +110,6 @@ unsafe fn taps_deriv_8(
     )
 }
 
-#[inline]
-#[target_feature(enable = "avx2")]
-fn lanes(v: __m128) -> [f32; 4] {
-    let mut out = [0f32; 4];
-    // SAFETY: `out` holds four f32.
-    unsafe { _mm_storeu_ps(out.as_mut_ptr(), v) };
-    out
-}
-
 /// [`super::template`], sixteen pixels at a time.
 #[inline]
 #[target_feature(enable = "avx2")]
@@ -150,7 +144,7 @@ pub(super) fn template(
         prefetch(&der[2 * dahead..2 * (dahead + win + 1)]);
     }
     let (mut l11, mut l12, mut l22) = (_mm_setzero_ps(), _mm_setzero_ps(), _mm_setzero_ps());
-    let (mut t11, mut t12, mut t22) = (0f32, 0f32, 0f32);
+    let mut t = [0f32; 3];
     for y in 0..win {
         let row = base + y * stride;
         let drow = dbase + y * dstride;
@@ -218,25 +212,9 @@ pub(super) fn template(
             l12 = _mm_add_ps(l12, _mm256_extractf128_ps::<1>(p12));
             l11 = _mm_add_ps(l11, _mm256_extractf128_ps::<1>(p11));
         }
-        for x in vec_end..win {
-            ival[x] = bilinear(r0[x], r0[x + 1], r1[x], r1[x + 1], w, W_BITS - 5) as i16;
-            for c in 0..2 {
-                let k = 2 * x + c;
-                dval[k] = bilinear(d0[k], d0[k + 2], d1[k], d1[k + 2], w, W_BITS) as i16;
-            }
-            let (gx, gy) = (dval[2 * x] as i32, dval[2 * x + 1] as i32);
-            t11 += (gx * gx) as f32;
-            t12 += (gx * gy) as f32;
-            t22 += (gy * gy) as f32;
-        }
+        template_tail((r0, r1), (d0, d1), w, vec_end..win, ival, dval, &mut t);
     }
-    let [l11, l12, l22] = [lanes(l11), lanes(l12), lanes(l22)];
-    let reduce = |l: [f32; 4]| (l[0] + l[2]) + (l[1] + l[3]);
-    [
-        (t11 + reduce(l11)) * FLT_SCALE,
-        (t12 + reduce(l12)) * FLT_SCALE,
-        (t22 + reduce(l22)) * FLT_SCALE,
-    ]
+    template_result(l11, l12, l22, t)
 }
 
 /// Adds one group of eight pixels to the mismatch sums `q` = [q0 | q1] of [`super::sse2`]'s
@@ -289,7 +267,7 @@ pub(super) fn mismatch(
         prefetch(&img[ahead..ahead + win + 1]);
     }
     let mut q = _mm256_setzero_ps();
-    let (mut tb1, mut tb2) = (0f32, 0f32);
+    let mut tb = [0f32; 2];
     for y in 0..win {
         let row = base + y * stride;
         let (r0, r1) = (
@@ -337,19 +315,10 @@ pub(super) fn mismatch(
                 q = mismatch_group(q, it, dval.as_ptr().add(2 * x));
             }
         }
-        for x in vec_end..win {
-            let v = bilinear(r0[x], r0[x + 1], r1[x], r1[x + 1], w, W_BITS - 5) as i16;
-            let t = v.wrapping_sub(ival[x]) as i32;
-            tb1 += (t * dval[2 * x] as i32) as f32;
-            tb2 += (t * dval[2 * x + 1] as i32) as f32;
-        }
+        mismatch_tail((r0, r1), w, vec_end..win, ival, dval, &mut tb);
     }
-    let q = lanes(_mm_add_ps(
-        _mm256_castps256_ps128(q),
-        _mm256_extractf128_ps::<1>(q),
-    ));
-    [
-        (tb1 + (q[0] + q[2])) * FLT_SCALE,
-        (tb2 + (q[1] + q[3])) * FLT_SCALE,
-    ]
+    mismatch_result(
+        _mm_add_ps(_mm256_castps256_ps128(q), _mm256_extractf128_ps::<1>(q)),
+        tb,
+    )
 }

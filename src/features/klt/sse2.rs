@@ -118,6 +118,78 @@ fn lanes(v: __m128) -> [f32; 4] {
     out
 }
 
+/// The template's pixels past the last multiple of eight, in scalar code as OpenCV sums them:
+/// fills `ival` and `dval` at `xs` and adds (Ix², IxIy, Iy²) to `t`. Shared by the SSE2 and
+/// AVX2 loops.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+pub(super) fn template_tail(
+    rows: (&[u8], &[u8]),
+    derivs: (&[i16], &[i16]),
+    w: [i32; 4],
+    xs: std::ops::Range<usize>,
+    ival: &mut [i16],
+    dval: &mut [i16],
+    t: &mut [f32; 3],
+) {
+    let ((r0, r1), (d0, d1)) = (rows, derivs);
+    for x in xs {
+        ival[x] = bilinear(r0[x], r0[x + 1], r1[x], r1[x + 1], w, W_BITS - 5) as i16;
+        for c in 0..2 {
+            let k = 2 * x + c;
+            dval[k] = bilinear(d0[k], d0[k + 2], d1[k], d1[k + 2], w, W_BITS) as i16;
+        }
+        let (gx, gy) = (dval[2 * x] as i32, dval[2 * x + 1] as i32);
+        t[0] += (gx * gx) as f32;
+        t[1] += (gx * gy) as f32;
+        t[2] += (gy * gy) as f32;
+    }
+}
+
+/// (G₁₁, G₁₂, G₂₂) from the four-lane sums and the scalar tail `t`, in OpenCV's order.
+#[inline]
+#[target_feature(enable = "sse2")]
+pub(super) fn template_result(l11: __m128, l12: __m128, l22: __m128, t: [f32; 3]) -> [f32; 3] {
+    let [l11, l12, l22] = [lanes(l11), lanes(l12), lanes(l22)];
+    let reduce = |l: [f32; 4]| (l[0] + l[2]) + (l[1] + l[3]);
+    [
+        (t[0] + reduce(l11)) * FLT_SCALE,
+        (t[1] + reduce(l12)) * FLT_SCALE,
+        (t[2] + reduce(l22)) * FLT_SCALE,
+    ]
+}
+
+/// The mismatch's pixels past the last multiple of eight, in scalar code: adds (It·Ix, It·Iy)
+/// to `tb`. Shared by the SSE2 and AVX2 loops.
+#[inline(always)]
+pub(super) fn mismatch_tail(
+    rows: (&[u8], &[u8]),
+    w: [i32; 4],
+    xs: std::ops::Range<usize>,
+    ival: &[i16],
+    dval: &[i16],
+    tb: &mut [f32; 2],
+) {
+    let (r0, r1) = rows;
+    for x in xs {
+        let v = bilinear(r0[x], r0[x + 1], r1[x], r1[x + 1], w, W_BITS - 5) as i16;
+        let t = v.wrapping_sub(ival[x]) as i32;
+        tb[0] += (t * dval[2 * x] as i32) as f32;
+        tb[1] += (t * dval[2 * x + 1] as i32) as f32;
+    }
+}
+
+/// (b₁, b₂) from the four-lane sum (pairs k | k + 4 already added) and the scalar tail `tb`.
+#[inline]
+#[target_feature(enable = "sse2")]
+pub(super) fn mismatch_result(q: __m128, tb: [f32; 2]) -> [f32; 2] {
+    let q = lanes(q);
+    [
+        (tb[0] + (q[0] + q[2])) * FLT_SCALE,
+        (tb[1] + (q[1] + q[3])) * FLT_SCALE,
+    ]
+}
+
 /// [`super::template`], eight pixels at a time.
 #[inline]
 #[target_feature(enable = "sse2")]
@@ -148,7 +220,7 @@ pub(super) fn template(
         prefetch(&der[2 * dahead..2 * (dahead + win + 1)]);
     }
     let (mut l11, mut l12, mut l22) = (_mm_setzero_ps(), _mm_setzero_ps(), _mm_setzero_ps());
-    let (mut t11, mut t12, mut t22) = (0f32, 0f32, 0f32);
+    let mut t = [0f32; 3];
     for y in 0..win {
         let row = base + y * stride;
         let drow = dbase + y * dstride;
@@ -193,25 +265,9 @@ pub(super) fn template(
                 }
             }
         }
-        for x in vec_end..win {
-            ival[x] = bilinear(r0[x], r0[x + 1], r1[x], r1[x + 1], w, W_BITS - 5) as i16;
-            for c in 0..2 {
-                let k = 2 * x + c;
-                dval[k] = bilinear(d0[k], d0[k + 2], d1[k], d1[k + 2], w, W_BITS) as i16;
-            }
-            let (gx, gy) = (dval[2 * x] as i32, dval[2 * x + 1] as i32);
-            t11 += (gx * gx) as f32;
-            t12 += (gx * gy) as f32;
-            t22 += (gy * gy) as f32;
-        }
+        template_tail((r0, r1), (d0, d1), w, vec_end..win, ival, dval, &mut t);
     }
-    let [l11, l12, l22] = [lanes(l11), lanes(l12), lanes(l22)];
-    let reduce = |l: [f32; 4]| (l[0] + l[2]) + (l[1] + l[3]);
-    [
-        (t11 + reduce(l11)) * FLT_SCALE,
-        (t12 + reduce(l12)) * FLT_SCALE,
-        (t22 + reduce(l22)) * FLT_SCALE,
-    ]
+    template_result(l11, l12, l22, t)
 }
 
 /// [`super::mismatch`], eight pixels at a time.
@@ -235,7 +291,7 @@ pub(super) fn mismatch(
         prefetch(&img[ahead..ahead + win + 1]);
     }
     let (mut q0, mut q1) = (_mm_setzero_ps(), _mm_setzero_ps());
-    let (mut tb1, mut tb2) = (0f32, 0f32);
+    let mut tb = [0f32; 2];
     for y in 0..win {
         let row = base + y * stride;
         let (r0, r1) = (
@@ -273,18 +329,9 @@ pub(super) fn mismatch(
                 q1 = _mm_add_ps(q1, _mm_cvtepi32_ps(_mm_madd_epi16(t1, g1)));
             }
         }
-        for x in vec_end..win {
-            let v = bilinear(r0[x], r0[x + 1], r1[x], r1[x + 1], w, W_BITS - 5) as i16;
-            let t = v.wrapping_sub(ival[x]) as i32;
-            tb1 += (t * dval[2 * x] as i32) as f32;
-            tb2 += (t * dval[2 * x + 1] as i32) as f32;
-        }
+        mismatch_tail((r0, r1), w, vec_end..win, ival, dval, &mut tb);
     }
-    let q = lanes(_mm_add_ps(q0, q1));
-    [
-        (tb1 + (q[0] + q[2])) * FLT_SCALE,
-        (tb2 + (q[1] + q[3])) * FLT_SCALE,
-    ]
+    mismatch_result(_mm_add_ps(q0, q1), tb)
 }
 
 /// Largest window for which [`patch_error`]'s integer sum equals the scalar f32 sum: each term
