@@ -224,12 +224,10 @@ impl Assembly {
                                 }
                             }
                         }
-                        (Slot::Eliminated(l), Slot::Eliminated(m)) => {
-                            // Only the same landmark can meet itself (Ordering guarantees it).
-                            if l == m {
-                                let blk = bi.transpose() * bj;
-                                a.hll[l] += Matrix3::from_column_slice(blk.as_slice());
-                            }
+                        // Only the same landmark can meet itself (Ordering guarantees it).
+                        (Slot::Eliminated(l), Slot::Eliminated(m)) if l == m => {
+                            let blk = bi.transpose() * bj;
+                            a.hll[l] += Matrix3::from_column_slice(blk.as_slice());
                         }
                         _ => {}
                     }
