@@ -242,37 +242,54 @@ mod tests {
     use crate::render::cloudsat;
     use crate::render::trace::Scene;
 
+    /// A direction drawn uniformly in the cube [−1, 1]³, normalised.
+    fn random_direction(rng: &mut ChaCha8Rng) -> Vector3<f64> {
+        Vector3::new(
+            rng.random_range(-1.0..1.0),
+            rng.random_range(-1.0..1.0),
+            rng.random_range(-1.0..1.0),
+        )
+        .normalize()
+    }
+
+    /// A uniform point of a random triangle of the target, with the triangle and its normal;
+    /// `None` when that triangle faces away from `sun`.
+    fn sun_facing_point(
+        scene: &Scene,
+        sun: &Vector3<f64>,
+        rng: &mut ChaCha8Rng,
+    ) -> Option<(usize, Vector3<f64>, Vector3<f64>)> {
+        let mesh = &scene.target.mesh;
+        let i = rng.random_range(0..mesh.triangles.len());
+        let n = scene.normal(i);
+        if n.dot(sun) <= 0.0 {
+            return None;
+        }
+        let [a, b, c] = mesh.corners(i);
+        let (x, y): (f64, f64) = (rng.random(), rng.random());
+        let (x, y) = if x + y > 1.0 {
+            (1.0 - x, 1.0 - y)
+        } else {
+            (x, y)
+        };
+        Some((i, a + (b - a) * x + (c - a) * y, n))
+    }
+
     /// "Clear" must never be said of a point the hierarchy finds shadowed: random surface points
     /// of the CloudSat-like model, random Sun directions, hard and disc-sized cones.
     #[test]
     fn clear_is_never_said_of_a_shadowed_point() {
         let scene = Scene::new(cloudsat());
-        let mesh = &scene.target.mesh;
         let mut rng = ChaCha8Rng::seed_from_u64(11);
         let (mut lit, mut cleared, mut checked) = (0usize, 0usize, 0usize);
         for _ in 0..6 {
-            let sun = Vector3::new(
-                rng.random_range(-1.0..1.0),
-                rng.random_range(-1.0..1.0),
-                rng.random_range(-1.0..1.0),
-            )
-            .normalize();
+            let sun = random_direction(&mut rng);
             for cone in [0.0, crate::render::vis::SUN_ANGULAR_RADIUS_RAD] {
                 let grid = scene.shadow_grid(&sun, cone);
                 for _ in 0..3000 {
-                    let i = rng.random_range(0..mesh.triangles.len());
-                    let n = scene.normal(i);
-                    if n.dot(&sun) <= 0.0 {
+                    let Some((i, p, n)) = sun_facing_point(&scene, &sun, &mut rng) else {
                         continue;
-                    }
-                    let [a, b, c] = mesh.corners(i);
-                    let (x, y): (f64, f64) = (rng.random(), rng.random());
-                    let (x, y) = if x + y > 1.0 {
-                        (1.0 - x, 1.0 - y)
-                    } else {
-                        (x, y)
                     };
-                    let p = a + (b - a) * x + (c - a) * y;
                     let clear = grid.clear(&p);
                     let shadowed = scene.shadowed(&p, &n, &sun);
                     assert!(
@@ -299,33 +316,17 @@ mod tests {
     #[test]
     fn grid_answers_as_the_hierarchy() {
         let scene = Scene::new(cloudsat());
-        let mesh = &scene.target.mesh;
         let mut rng = ChaCha8Rng::seed_from_u64(12);
         let (mut checked, mut shadowed, mut disagree) = (0usize, 0usize, 0usize);
         for _ in 0..6 {
-            let sun = Vector3::new(
-                rng.random_range(-1.0..1.0),
-                rng.random_range(-1.0..1.0),
-                rng.random_range(-1.0..1.0),
-            )
-            .normalize();
+            let sun = random_direction(&mut rng);
             let (u, v) = crate::render::perpendicular_pair(&sun);
             for cone in [0.0, crate::render::vis::SUN_ANGULAR_RADIUS_RAD] {
                 let grid = scene.shadow_grid(&sun, cone);
                 for _ in 0..3000 {
-                    let i = rng.random_range(0..mesh.triangles.len());
-                    let n = scene.normal(i);
-                    if n.dot(&sun) <= 0.0 {
+                    let Some((_, p, n)) = sun_facing_point(&scene, &sun, &mut rng) else {
                         continue;
-                    }
-                    let [a, b, c] = mesh.corners(i);
-                    let (x, y): (f64, f64) = (rng.random(), rng.random());
-                    let (x, y) = if x + y > 1.0 {
-                        (1.0 - x, 1.0 - y)
-                    } else {
-                        (x, y)
                     };
-                    let p = a + (b - a) * x + (c - a) * y;
                     let (off, phi) = (
                         rng.random_range(0.0..=0.999 * cone),
                         rng.random_range(0.0..std::f64::consts::TAU),
