@@ -283,15 +283,21 @@ fn klt(c: &mut Criterion<Clock>) {
             0.1,
         )
         .expect("criteria");
-        let run = || {
+        // OpenCV's LK with the bench's parameters (window 24, maxLevel 4, 30 iterations,
+        // ε 0.1), from images or from pyramids.
+        let lk = |from: &dyn opencv::core::ToInputArray, to: &dyn opencv::core::ToInputArray| {
+            let (from, to) = (
+                from.input_array().expect("input"),
+                to.input_array().expect("input"),
+            );
             let (mut next, mut status, mut err) = (
                 Vector::<Point2f>::new(),
                 Vector::<u8>::new(),
                 Vector::<f32>::new(),
             );
             opencv::video::calc_optical_flow_pyr_lk(
-                &cv_a,
-                &cv_b,
+                &from,
+                &to,
                 &prev,
                 &mut next,
                 &mut status,
@@ -305,6 +311,22 @@ fn klt(c: &mut Criterion<Clock>) {
             .expect("LK");
             next
         };
+        // `buildOpticalFlowPyramid` into `pyr` (storage kept when the sizes match), with or
+        // without each level's derivatives.
+        let build_into = |img: &opencv::boxed_ref::BoxedRef<Mat>, pyr: &mut Vector<Mat>, deriv| {
+            opencv::video::build_optical_flow_pyramid(
+                img,
+                pyr,
+                Size::new(24, 24),
+                4,
+                deriv,
+                opencv::core::BORDER_REFLECT_101,
+                opencv::core::BORDER_CONSTANT,
+                true,
+            )
+            .expect("pyramid");
+        };
+        let run = || lk(&cv_a, &cv_b);
         // Same answer as vistir before timing anything.
         let pa = Pyramid::build(&a, &pp).expect("pyramid");
         let pb = Pyramid::build(&b, &pp).expect("pyramid");
@@ -322,42 +344,10 @@ fn klt(c: &mut Criterion<Clock>) {
         // the timed part.
         let build = |img: &opencv::boxed_ref::BoxedRef<Mat>| {
             let mut pyr = Vector::<Mat>::new();
-            opencv::video::build_optical_flow_pyramid(
-                img,
-                &mut pyr,
-                Size::new(24, 24),
-                4,
-                false,
-                opencv::core::BORDER_REFLECT_101,
-                opencv::core::BORDER_CONSTANT,
-                true,
-            )
-            .expect("pyramid");
+            build_into(img, &mut pyr, false);
             pyr
         };
-        let run_pyr = |prev_pyr: &Vector<Mat>| {
-            let next_pyr = build(&cv_b);
-            let (mut next, mut status, mut err) = (
-                Vector::<Point2f>::new(),
-                Vector::<u8>::new(),
-                Vector::<f32>::new(),
-            );
-            opencv::video::calc_optical_flow_pyr_lk(
-                prev_pyr,
-                &next_pyr,
-                &prev,
-                &mut next,
-                &mut status,
-                &mut err,
-                Size::new(24, 24),
-                4,
-                crit,
-                0,
-                1e-4,
-            )
-            .expect("LK");
-            next
-        };
+        let run_pyr = |prev_pyr: &Vector<Mat>| lk(prev_pyr, &build(&cv_b));
         let theirs = run_pyr(&build(&cv_a));
         for (o, t) in ours.iter().zip(theirs.iter()) {
             assert_eq!(o.point, [t.x, t.y], "vistir and OpenCV (pyramids) disagree");
@@ -370,41 +360,7 @@ fn klt(c: &mut Criterion<Clock>) {
         // pyramid's derivatives kept too (`_reuse_buffers_derivs`; nothing large allocated, but
         // OpenCV then differentiates every level up front, with a `copyMakeBorder` each). Only
         // the three small output vectors are allocated, as vistir's `Vec<Track>` is.
-        let build_into = |img: &opencv::boxed_ref::BoxedRef<Mat>, pyr: &mut Vector<Mat>, deriv| {
-            opencv::video::build_optical_flow_pyramid(
-                img,
-                pyr,
-                Size::new(24, 24),
-                4,
-                deriv,
-                opencv::core::BORDER_REFLECT_101,
-                opencv::core::BORDER_CONSTANT,
-                true,
-            )
-            .expect("pyramid");
-        };
-        let track_pyr = |pa: &Vector<Mat>, pb: &Vector<Mat>| {
-            let (mut next, mut status, mut err) = (
-                Vector::<Point2f>::new(),
-                Vector::<u8>::new(),
-                Vector::<f32>::new(),
-            );
-            opencv::video::calc_optical_flow_pyr_lk(
-                pa,
-                pb,
-                &prev,
-                &mut next,
-                &mut status,
-                &mut err,
-                Size::new(24, 24),
-                4,
-                crit,
-                0,
-                1e-4,
-            )
-            .expect("LK");
-            next
-        };
+        let track_pyr = |pa: &Vector<Mat>, pb: &Vector<Mat>| lk(pa, pb);
         for (suffix, derivs) in [("", false), ("_derivs", true)] {
             let (mut cv_pa, mut cv_pb) = (Vector::<Mat>::new(), Vector::<Mat>::new());
             build_into(&cv_a, &mut cv_pa, derivs);
