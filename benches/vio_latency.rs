@@ -13,7 +13,10 @@
 //! * criterion's `push_frame_1thread`: one iteration is one frame pushed into a VIO whose
 //!   window is full; when the frames run out the VIO is rebuilt and warmed (untimed).
 //!
-//! Run with `cargo bench --bench vio_latency`.
+//! Run with `cargo bench --bench vio_latency`. With `VISTIR_BENCH_IMAGES=DIR` the frames are read
+//! from a `vistir render --scenario 15m-range` output (`DIR/vis/NNNNNN.png`, the same images)
+//! instead of rendered: quicker under a profiler such as `valgrind --tool=callgrind
+//! --toggle-collect='vistir::slam::vio::Vio::push_frame*'`.
 //!
 //! Measured (load average ≈ 3 on the shared 2 cores; ~212 tracks carried into each frame):
 //!
@@ -37,6 +40,7 @@ use vistir::fusion::pipeline::PreprocessParams;
 use vistir::imgproc::clahe::clahe_u8;
 use vistir::imgproc::mask::{apply_mask, target_mask};
 use vistir::imgproc::{Gray, GrayU8};
+use vistir::io::image::read_gray_u8;
 use vistir::imu::{ImuSample, ImuSimulator};
 use vistir::render::cloudsat;
 use vistir::render::pipeline::{Bands, ScenarioRenderer};
@@ -64,7 +68,6 @@ struct Sequence {
 fn sequence(n_frames: usize) -> Sequence {
     let scenario = Scenario::resolve("15m-range").expect("built-in scenario");
     let truth = generate_truth(&scenario, |_| {}).expect("truth");
-    let renderer = ScenarioRenderer::new(&scenario, &truth, cloudsat()).expect("renderer");
     let imu = ImuSimulator::new(
         scenario.imu.clone(),
         scenario.timing.imu_rate_hz,
@@ -72,11 +75,24 @@ fn sequence(n_frames: usize) -> Sequence {
     )
     .measure_all(&truth.imu());
     let per = truth.imu_per_frame;
+    let images = std::env::var_os("VISTIR_BENCH_IMAGES").map(std::path::PathBuf::from);
+    let renderer = images
+        .is_none()
+        .then(|| ScenarioRenderer::new(&scenario, &truth, cloudsat()).expect("renderer"));
     let pre = PreprocessParams::default();
     let frames = (0..n_frames)
         .map(|k| {
-            let raw = renderer.render(k, Bands::Vis).expect("render");
-            let vis = raw.vis.expect("VIS band").sensor.image;
+            let vis = match &images {
+                Some(dir) => {
+                    let path = dir.join("vis").join(format!("{k:06}.png"));
+                    read_gray_u8(&path).unwrap_or_else(|e| panic!("{}: {e:#}", path.display()))
+                }
+                None => {
+                    let renderer = renderer.as_ref().expect("a renderer without images");
+                    let raw = renderer.render(k, Bands::Vis).expect("render");
+                    raw.vis.expect("VIS band").sensor.image
+                }
+            };
             let mask = target_mask(&vis, &pre.mask).expect("mask");
             let mut masked = Gray::new(0, 0);
             apply_mask(&vis, &mask, &mut masked).expect("apply mask");
@@ -120,6 +136,15 @@ impl Sequence {
     }
 }
 
+/// The calling thread's time on a CPU so far, ms (the first field of its schedstat): the
+/// latency without the time other jobs on the shared machine take the core away.
+fn thread_cpu_ms() -> f64 {
+    std::fs::read_to_string("/proc/thread-self/schedstat")
+        .ok()
+        .and_then(|s| s.split_whitespace().next()?.parse::<u64>().ok())
+        .map_or(f64::NAN, |ns| ns as f64 * 1e-6)
+}
+
 fn quantile(sorted: &[f64], q: f64) -> f64 {
     sorted[((sorted.len() - 1) as f64 * q).round() as usize]
 }
@@ -154,15 +179,18 @@ fn vio_latency(c: &mut Criterion) {
     pool.install(|| {
         let mut vio = seq.vio();
         let mut total = Vec::new();
+        let mut total_cpu = Vec::new();
         let mut tracks = Vec::new();
         for k in 0..n_frames {
             let start = Instant::now();
+            let cpu = thread_cpu_ms();
             let (t, img, mask, imu) = &seq.frames[k];
             let est = vio
                 .push_frame(*t, img, Some(mask), imu)
                 .expect("push_frame");
             if k >= WARMUP {
                 total.push(start.elapsed().as_secs_f64() * 1e3);
+                total_cpu.push(thread_cpu_ms() - cpu);
                 tracks.push(vio.frontend_stats().map_or(0, |s| s.tracks_in));
                 assert!(est.tracking_ok, "frame {k} lost tracking");
             }
@@ -174,6 +202,7 @@ fn vio_latency(c: &mut Criterion) {
         )
         .expect("frontend");
         let mut front_ms = Vec::new();
+        let mut front_cpu = Vec::new();
         let mut all_imu: Vec<ImuSample> = Vec::new();
         for k in 0..n_frames {
             let (t, img, mask, imu) = &seq.frames[k];
@@ -188,13 +217,17 @@ fn vio_latency(c: &mut Criterion) {
                 .expect("gyro")
             });
             let start = Instant::now();
+            let cpu = thread_cpu_ms();
             front.process(*t, img, Some(mask), rot).expect("process");
             if k >= WARMUP {
                 front_ms.push(start.elapsed().as_secs_f64() * 1e3);
+                front_cpu.push(thread_cpu_ms() - cpu);
             }
         }
-        summary("push_frame (frontend + backend), 1 thread", total);
-        summary("frontend alone, 1 thread", front_ms);
+        summary("push_frame (frontend + backend), 1 thread, wall", total);
+        summary("push_frame (frontend + backend), 1 thread, CPU", total_cpu);
+        summary("frontend alone, 1 thread, wall", front_ms);
+        summary("frontend alone, 1 thread, CPU", front_cpu);
         tracks.sort_unstable();
         println!(
             "tracks carried into each timed frame: median {}, min {}, max {}",

@@ -509,60 +509,79 @@ fn select(
     mask: Option<&GrayU8>,
     p: &GfttParams,
 ) -> Vec<(usize, usize, f32)> {
-    let allowed = |i: usize| mask.is_none_or(|m| m.data()[i] != 0);
+    // f32::max ignores NaN and is otherwise exact, so any grouping gives the same maximum.
+    let max_of = |a: Option<f32>, b: Option<f32>| match (a, b) {
+        (Some(a), Some(b)) => Some(a.max(b)),
+        (a, None) => a,
+        (None, b) => b,
+    };
     let max = match mask {
-        // f32::max ignores NaN and is otherwise exact, so any grouping gives the same maximum.
         None => score
             .par_chunks(1 << 16)
             .map(|c| c.iter().copied().reduce(f32::max))
-            .reduce(
-                || None,
-                |a, b| match (a, b) {
-                    (Some(a), Some(b)) => Some(a.max(b)),
-                    (a, None) => a,
-                    (None, b) => b,
-                },
-            )
-            .unwrap_or(0.0),
-        Some(_) => score
-            .iter()
-            .enumerate()
-            .filter(|&(i, _)| allowed(i))
-            .fold(None::<f32>, |m, (_, &v)| Some(m.map_or(v, |m| m.max(v))))
-            .unwrap_or(0.0),
-    };
+            .reduce(|| None, max_of),
+        // Disallowed pixels count as −∞, which only matters when nothing is allowed.
+        Some(m) => score
+            .par_chunks(1 << 16)
+            .zip(m.data().par_chunks(1 << 16))
+            .map(|(c, a)| {
+                let (mut best, mut any) = (f32::NEG_INFINITY, false);
+                for (&v, &ok) in c.iter().zip(a) {
+                    let ok = ok != 0;
+                    best = best.max(if ok { v } else { f32::NEG_INFINITY });
+                    any |= ok;
+                }
+                any.then_some(best)
+            })
+            .reduce(|| None, max_of),
+    }
+    .unwrap_or(0.0);
     let thresh = (max as f64 * p.quality_level) as f32;
     let kept = |v: f32| if v > thresh { v } else { 0.0 };
-    // Local maxima of the thresholded map: a 3×3 maximum as three horizontal maxima combined
-    // down the column (the same max chain per pixel), then the sparse test.
-    let rows: Vec<Vec<u64>> = (1..h.saturating_sub(1))
+    // Local maxima of the thresholded map: a pixel is a candidate when it is above the
+    // threshold, allowed, and no smaller than the maximum of its 3×3 neighbourhood. The
+    // neighbourhood maximum is the maximum of three horizontal 3-maxima, kept for the strip's
+    // rows as they roll past (the same values whatever the strip boundaries).
+    const STRIP: usize = 32;
+    let interior = 1..h.saturating_sub(1);
+    let rows: Vec<Vec<u64>> = interior
+        .clone()
+        .step_by(STRIP)
+        .collect::<Vec<_>>()
         .into_par_iter()
-        .map_init(
-            || vec![0f32; 3 * w],
-            |hm, y| {
-                for (k, r) in [y - 1, y, y + 1].into_iter().enumerate() {
-                    let src = &score[r * w..(r + 1) * w];
-                    let dst = &mut hm[k * w..(k + 1) * w];
-                    for (d, t) in dst[1..w - 1].iter_mut().zip(src.windows(3)) {
-                        *d = kept(t[0]).max(kept(t[1])).max(kept(t[2]));
-                    }
+        .map(|y0| {
+            let y1 = (y0 + STRIP).min(interior.end);
+            let hmax = |r: usize, dst: &mut [f32]| {
+                let src = &score[r * w..(r + 1) * w];
+                for (d, t) in dst[1..w - 1].iter_mut().zip(src.windows(3)) {
+                    *d = kept(t[0]).max(kept(t[1])).max(kept(t[2]));
                 }
-                let (up, rest) = hm.split_at(w);
-                let (mid, down) = rest.split_at(w);
+            };
+            // Row r's maxima live at slot r mod 3.
+            let slot = |r: usize| (r % 3) * w;
+            let mut ring = vec![0f32; 3 * w];
+            for r in [y0 - 1, y0] {
+                hmax(r, &mut ring[slot(r)..slot(r) + w]);
+            }
+            let mut found = Vec::new();
+            for y in y0..y1 {
+                let (su, sm, sd) = (slot(y - 1), slot(y), slot(y + 1));
+                hmax(y + 1, &mut ring[sd..sd + w]);
                 let row = &score[y * w..(y + 1) * w];
-                let mut found = Vec::new();
+                let ok = mask.map(|m| m.row(y));
+                let (up, mid, down) = (&ring[su..su + w], &ring[sm..sm + w], &ring[sd..sd + w]);
                 for x in 1..w - 1 {
                     let v = kept(row[x]);
-                    if v == 0.0 || !allowed(y * w + x) {
-                        continue;
-                    }
-                    if up[x].max(mid[x]).max(down[x]) <= v {
+                    if v != 0.0
+                        && up[x].max(mid[x]).max(down[x]) <= v
+                        && ok.is_none_or(|a| a[x] != 0)
+                    {
                         found.push(order_key(v, y * w + x));
                     }
                 }
-                found
-            },
-        )
+            }
+            found
+        })
         .collect();
     let mut cand: Vec<u64> = rows.into_iter().flatten().collect();
     let max_corners = if p.max_corners == 0 {

@@ -44,6 +44,13 @@ pub trait Factor: fmt::Debug + Send + Sync {
     ) -> Result<DVector<f64>, GraphError>;
     /// JSON record for the gtsam reference script (`reference/gtsam_graph.py`).
     fn export(&self) -> Json;
+    /// For a linear factor with a constant Jacobian `J` (all keys' blocks side by side) and a
+    /// unit noise model without robust loss: its Gram matrix `JᵀJ`, which the solver then adds
+    /// to `H` as it is instead of forming it again at every linearisation. `None` (the
+    /// default) for every other factor.
+    fn gram(&self) -> Option<&std::sync::Arc<DMatrix<f64>>> {
+        None
+    }
 }
 
 /// Noise model as JSON for the export.

@@ -14,15 +14,14 @@
 //! [`MARGINAL_RANK_RTOL`]·max, so `AᵀA = Λ` and `Aᵀb = −η` also when `Λ` is rank-deficient
 //! (a gauge freedom). Checked against gtsam in `tests/graph_gtsam.rs`.
 
-use std::collections::HashMap;
-
 use nalgebra::{DMatrix, DVector};
 use serde_json::{Value as Json, json};
 
 use super::factors::{Factor, matrix_json, var_json};
 use super::noise::NoiseModel;
-use super::values::{RawKey, Values, Var};
-use super::{FactorGraph, GraphError, accumulate_dense, linearize_factor};
+use super::system::{Assembly, Ordering};
+use super::values::{RawKey, Values, Var, VarKind};
+use super::{FactorGraph, GraphError, linearize_factor};
 
 /// Eigenvalues of the marginal information below this fraction of the largest are dropped.
 pub const MARGINAL_RANK_RTOL: f64 = 1e-12;
@@ -35,6 +34,8 @@ pub struct DenseLinearPrior {
     a: DMatrix<f64>,
     b: DVector<f64>,
     noise: NoiseModel,
+    /// `AᵀA`, formed once (see [`Factor::gram`]).
+    gram: std::sync::Arc<DMatrix<f64>>,
 }
 
 impl DenseLinearPrior {
@@ -74,12 +75,14 @@ impl DenseLinearPrior {
             return Err(GraphError::NonFinite("linear prior A or b".into()));
         }
         let noise = NoiseModel::unit(b.len());
+        let gram = std::sync::Arc::new(a.tr_mul(&a));
         Ok(Self {
             keys,
             lin_point,
             a,
             b,
             noise,
+            gram,
         })
     }
 
@@ -133,6 +136,9 @@ impl Factor for DenseLinearPrior {
                "keys": self.keys.iter().map(|k| k.to_string()).collect::<Vec<_>>(),
                "A": matrix_json(&self.a), "b": self.b.as_slice(), "linearization_point": lp})
     }
+    fn gram(&self) -> Option<&std::sync::Arc<DMatrix<f64>>> {
+        Some(&self.gram)
+    }
 }
 
 /// Marginalises `keys` out of the factors that touch them, at `values`; returns the prior on
@@ -169,20 +175,34 @@ pub fn marginalize(
             "marginalisation leaves no separator".into(),
         ));
     }
-    let mut offsets = HashMap::new();
-    let mut n = 0;
-    for k in keys.iter().chain(&sep) {
-        offsets.insert(*k, n);
-        n += k.kind.dim();
-    }
-    let nm: usize = keys.iter().map(|k| k.kind.dim()).sum();
-    let ns = n - nm;
-    let mut h = DMatrix::zeros(n, n);
-    let mut g = DVector::zeros(n);
+    // Landmarks that no touching factor shares with another landmark have block-diagonal
+    // information: they are marginalised first, one 3×3 block at a time (a Schur complement,
+    // as the solver eliminates them), then the remaining keys densely. Marginals do not depend
+    // on the order; only the rounding does.
+    let mut shared = std::collections::HashSet::new();
     for f in &touching {
-        let lin = linearize_factor(*f, values)?;
-        accumulate_dense(&lin, &offsets, &mut h, &mut g)?;
+        let lm: Vec<RawKey> = f
+            .keys()
+            .iter()
+            .copied()
+            .filter(|k| k.kind == VarKind::Landmark)
+            .collect();
+        if lm.len() > 1 {
+            shared.extend(lm);
+        }
     }
+    let (eliminated, dense): (Vec<RawKey>, Vec<RawKey>) = keys
+        .iter()
+        .partition(|k| k.kind == VarKind::Landmark && !shared.contains(*k));
+    let reduced: Vec<RawKey> = dense.iter().chain(&sep).copied().collect();
+    let nm: usize = dense.iter().map(|k| k.kind.dim()).sum();
+    let ord = Ordering::split(&reduced, &eliminated);
+    let lins = touching
+        .iter()
+        .map(|f| linearize_factor(*f, values))
+        .collect::<Result<Vec<_>, _>>()?;
+    let (h, g) = Assembly::with_dense_limit(&ord, &lins, usize::MAX)?.marginal_system(&ord)?;
+    let ns = h.nrows() - nm;
     let hmm = h.view((0, 0), (nm, nm)).into_owned();
     let hsm = h.view((nm, 0), (ns, nm)).into_owned();
     let chol = hmm

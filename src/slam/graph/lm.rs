@@ -15,7 +15,7 @@
 //! unchanged cost, which stops too unless both tolerances are 0.
 
 use super::system::{Assembly, Ordering};
-use super::{FactorGraph, GraphError, Linearized, Values, linearize_factor};
+use super::{FactorGraph, GraphError, Linearized, Values, linearize_all};
 
 /// LM settings; `Default` is gtsam's `LevenbergMarquardtParams()`.
 #[derive(Clone, Debug, PartialEq)]
@@ -135,13 +135,10 @@ pub fn optimize(
         return Ok((values, report));
     }
     let mut lambda = params.lambda_initial;
+    let mut lins: Vec<Linearized> = Vec::new();
     loop {
         let current = error;
-        let lins: Vec<Linearized> = graph
-            .factors()
-            .iter()
-            .map(|f| linearize_factor(f.as_ref(), &values))
-            .collect::<Result<_, _>>()?;
+        linearize_all(graph, &values, &mut lins)?;
         let ord = Ordering::new(&values, &lins, params.schur);
         report.eliminated_landmarks = ord.n_eliminated();
         report.reduced_dim = ord.n_reduced();
@@ -273,19 +270,16 @@ pub fn optimize_held(
         return Ok(report);
     }
     let mut lambda = params.lambda_initial;
+    let mut lins: Vec<Linearized> = Vec::new();
     loop {
         let previous = error;
-        let mut lins: Vec<Linearized> = graph
-            .factors()
-            .iter()
-            .map(|f| linearize_factor(f.as_ref(), theta))
-            .collect::<Result<_, _>>()?;
+        linearize_all(graph, theta, &mut lins)?;
         // Unknown u = δ − delta: the damping λ‖u‖² is then the standard one, and the
         // residual moves to r + A·delta.
         for lin in &mut lins {
             for (k, b) in lin.keys.iter().zip(&lin.blocks) {
                 if let Some(d) = delta.get(k) {
-                    lin.r += b * d;
+                    lin.r.gemv(1.0, b, d, 1.0);
                 }
             }
         }

@@ -99,6 +99,9 @@ pub(crate) struct Linearized {
     pub keys: Vec<RawKey>,
     pub blocks: Vec<DMatrix<f64>>,
     pub r: DVector<f64>,
+    /// `Σ_kᵀ Σ_k` of the blocks side by side when the factor provides it ([`Factor::gram`]):
+    /// the blocks are then its constant Jacobian, unwhitened and unweighted.
+    pub gram: Option<std::sync::Arc<DMatrix<f64>>>,
 }
 
 /// A nonlinear factor graph.
@@ -252,18 +255,48 @@ pub fn factor_cost(f: &dyn Factor, values: &Values) -> Result<f64, GraphError> {
 }
 
 pub(crate) fn linearize_factor(f: &dyn Factor, values: &Values) -> Result<Linearized, GraphError> {
+    let mut lin = Linearized::empty();
+    linearize_into(f, values, &mut lin)?;
+    Ok(lin)
+}
+
+impl Linearized {
+    pub(crate) fn empty() -> Self {
+        Self {
+            keys: Vec::new(),
+            blocks: Vec::new(),
+            r: DVector::zeros(0),
+            gram: None,
+        }
+    }
+}
+
+/// [`linearize_factor`] into `lin`, reusing its blocks when they have this factor's keys and
+/// shapes (the LM loops relinearise the same factors every iteration).
+pub(crate) fn linearize_into(
+    f: &dyn Factor,
+    values: &Values,
+    lin: &mut Linearized,
+) -> Result<(), GraphError> {
     let m = f.noise().dim();
-    let mut blocks: Vec<DMatrix<f64>> = f
-        .keys()
-        .iter()
-        .map(|k| DMatrix::zeros(m, k.kind.dim()))
-        .collect();
-    let mut r = residual(f, values, Some(&mut blocks))?;
+    let keys = f.keys();
+    if lin.keys.as_slice() == keys && lin.blocks.iter().all(|b| b.nrows() == m) {
+        for b in &mut lin.blocks {
+            b.fill(0.0);
+        }
+    } else {
+        lin.keys.clear();
+        lin.keys.extend_from_slice(keys);
+        lin.blocks.clear();
+        lin.blocks
+            .extend(keys.iter().map(|k| DMatrix::zeros(m, k.kind.dim())));
+    }
+    let mut r = residual(f, values, Some(&mut lin.blocks))?;
     let noise = f.noise();
     noise.whiten(&mut r);
     let sw = noise.sqrt_weight(&r);
     r *= sw;
-    for b in &mut blocks {
+    for b in &mut lin.blocks {
         if b.iter().any(|x| !x.is_finite()) {
             return Err(GraphError::NonFinite(format!(
                 "Jacobian of factor on {:?}",
@@ -273,9 +306,26 @@ pub(crate) fn linearize_factor(f: &dyn Factor, values: &Values) -> Result<Linear
         noise.whiten_rows(b);
         *b *= sw;
     }
-    Ok(Linearized {
-        keys: f.keys().to_vec(),
-        blocks,
-        r,
-    })
+    lin.r = r;
+    // The Gram matrix is the blocks' only when whitening and reweighting leave them alone.
+    lin.gram = f
+        .gram()
+        .filter(|_| noise.robust().is_none() && matches!(noise.gaussian(), Gaussian::Unit { .. }))
+        .cloned();
+    Ok(())
+}
+
+/// Every factor of `graph` linearised at `values` into `lins` (one per factor, in order),
+/// reusing the storage of the previous call.
+pub(crate) fn linearize_all(
+    graph: &FactorGraph,
+    values: &Values,
+    lins: &mut Vec<Linearized>,
+) -> Result<(), GraphError> {
+    lins.truncate(graph.len());
+    lins.resize_with(graph.len(), Linearized::empty);
+    for (f, lin) in graph.factors().iter().zip(lins.iter_mut()) {
+        linearize_into(f.as_ref(), values, lin)?;
+    }
+    Ok(())
 }

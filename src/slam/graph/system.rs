@@ -75,6 +75,34 @@ impl Ordering {
         }
     }
 
+    /// `reduced` in this order, then `eliminated` (landmarks that no factor shares with
+    /// another landmark: the caller's guarantee).
+    pub fn split(reduced: &[RawKey], eliminated: &[RawKey]) -> Self {
+        let mut slots = HashMap::new();
+        let mut red = Vec::new();
+        let mut n = 0;
+        for &k in reduced {
+            slots.insert(
+                k,
+                Slot::Reduced {
+                    var: red.len(),
+                    offset: n,
+                },
+            );
+            red.push((k, n));
+            n += k.kind.dim();
+        }
+        for (l, &k) in eliminated.iter().enumerate() {
+            slots.insert(k, Slot::Eliminated(l));
+        }
+        Self {
+            slots,
+            reduced: red,
+            eliminated: eliminated.to_vec(),
+            n_reduced: n,
+        }
+    }
+
     pub fn n_eliminated(&self) -> usize {
         self.eliminated.len()
     }
@@ -126,13 +154,55 @@ pub(crate) struct Step {
     pub dl: Vec<Vector3<f64>>,
 }
 
-/// `out += aᵀ b` for `a` (m × p) and `b` (m × q), into the `p × q` block at `(r0, c0)`.
-fn add_at_b(a: &DMatrix<f64>, b: &DMatrix<f64>, out: &mut faer::Mat<f64>, r0: usize, c0: usize) {
-    for j in 0..b.ncols() {
-        for i in 0..a.ncols() {
-            let v: f64 = a.column(i).dot(&b.column(j));
-            out[(r0 + i, c0 + j)] += v;
+/// Calls `f(i, j, (aᵀ b)_ij)` for `a` (m × p) and `b` (m × q), both column-major, every
+/// entry summed over the rows in order.
+#[inline(always)]
+fn for_each_at_b(a: &DMatrix<f64>, b: &DMatrix<f64>, mut f: impl FnMut(usize, usize, f64)) {
+    let m = a.nrows();
+    let (sa, sb) = (a.as_slice(), b.as_slice());
+    for (j, cb) in sb.chunks_exact(m).enumerate() {
+        for (i, ca) in sa.chunks_exact(m).enumerate() {
+            let mut v = 0.0;
+            for (x, y) in ca.iter().zip(cb) {
+                v += x * y;
+            }
+            f(i, j, v);
         }
+    }
+}
+
+/// Calls `f(r, c, H_rc)` over the `(i, j)` block of the factor's `H = AᵀA`: from its Gram
+/// matrix when it has one (`cols`: the blocks' first columns), else from the blocks.
+#[inline(always)]
+fn for_each_h(
+    lin: &Linearized,
+    cols: &[usize],
+    i: usize,
+    j: usize,
+    mut f: impl FnMut(usize, usize, f64),
+) {
+    match &lin.gram {
+        Some(g) => {
+            for c in 0..lin.blocks[j].ncols() {
+                for r in 0..lin.blocks[i].ncols() {
+                    f(r, c, g[(cols[i] + r, cols[j] + c)]);
+                }
+            }
+        }
+        None => for_each_at_b(&lin.blocks[i], &lin.blocks[j], f),
+    }
+}
+
+/// `out += aᵀ r` for `a` (m × p) and `r` (m).
+#[inline(always)]
+fn add_at_r(a: &DMatrix<f64>, r: &DVector<f64>, out: &mut [f64]) {
+    let m = a.nrows();
+    for (o, ca) in out.iter_mut().zip(a.as_slice().chunks_exact(m)) {
+        let mut v = 0.0;
+        for (x, y) in ca.iter().zip(r.as_slice()) {
+            v += x * y;
+        }
+        *o += v;
     }
 }
 
@@ -166,14 +236,29 @@ impl Assembly {
                 .iter()
                 .map(|k| ord.slots.get(k).copied().ok_or(GraphError::UnknownKey(*k)))
                 .collect::<Result<_, _>>()?;
+            let cols: Vec<usize> = match &lin.gram {
+                Some(_) => lin
+                    .blocks
+                    .iter()
+                    .scan(0, |c, b| {
+                        let at = *c;
+                        *c += b.ncols();
+                        Some(at)
+                    })
+                    .collect(),
+                None => Vec::new(),
+            };
             for (i, bi) in lin.blocks.iter().enumerate() {
-                let gi = bi.transpose() * &lin.r;
+                if bi.nrows() == 0 {
+                    continue;
+                }
                 match slots[i] {
-                    Slot::Reduced { offset, .. } => {
-                        let mut v = a.gc.rows_mut(offset, gi.len());
-                        v += &gi;
-                    }
-                    Slot::Eliminated(l) => a.gl[l] += Vector3::from_column_slice(gi.as_slice()),
+                    Slot::Reduced { offset, .. } => add_at_r(
+                        bi,
+                        &lin.r,
+                        &mut a.gc.as_mut_slice()[offset..offset + bi.ncols()],
+                    ),
+                    Slot::Eliminated(l) => add_at_r(bi, &lin.r, a.gl[l].as_mut_slice()),
                 }
                 for (j, bj) in lin.blocks.iter().enumerate() {
                     match (slots[i], slots[j]) {
@@ -187,11 +272,12 @@ impl Assembly {
                                 offset: oj,
                             },
                         ) if vi <= vj => match &mut a.hcc {
-                            Reduced::Dense(h) => add_at_b(bi, bj, h, oi, oj),
+                            Reduced::Dense(h) => for_each_h(lin, &cols, i, j, |r, c, v| h[(oi + r, oj + c)] += v),
                             Reduced::Blocks(b) => {
-                                b.entry((vi, vj))
-                                    .or_insert_with(|| DMatrix::zeros(bi.ncols(), bj.ncols()))
-                                    .gemm_tr(1.0, bi, bj, 1.0);
+                                let blk = b
+                                    .entry((vi, vj))
+                                    .or_insert_with(|| DMatrix::zeros(bi.ncols(), bj.ncols()));
+                                for_each_h(lin, &cols, i, j, |r, c, v| blk[(r, c)] += v);
                             }
                         },
                         (Slot::Reduced { var, offset }, Slot::Eliminated(l)) => {
@@ -218,16 +304,12 @@ impl Assembly {
                                 }
                             };
                             let w = &mut links[at].w;
-                            for c in 0..3 {
-                                for r in 0..bi.ncols() {
-                                    w[(r, c)] += bi.column(r).dot(&bj.column(c));
-                                }
-                            }
+                            for_each_h(lin, &cols, i, j, |r, c, v| w[(r, c)] += v);
                         }
                         // Only the same landmark can meet itself (Ordering guarantees it).
                         (Slot::Eliminated(l), Slot::Eliminated(m)) if l == m => {
-                            let blk = bi.transpose() * bj;
-                            a.hll[l] += Matrix3::from_column_slice(blk.as_slice());
+                            let h = &mut a.hll[l];
+                            for_each_h(lin, &cols, i, j, |r, c, v| h[(r, c)] += v);
                         }
                         _ => {}
                     }
@@ -237,15 +319,24 @@ impl Assembly {
         Ok(a)
     }
 
-    /// Solves `(H + λI) δ = −g`; `Err(SingularSystem)` if a landmark block or the reduced
-    /// system is not positive definite.
-    pub fn solve(&self, ord: &Ordering, lambda: f64) -> Result<Step, GraphError> {
+    /// The damped reduced system: `S` (upper triangle), `−g_c + H_cl V⁻¹ g_l` and the damped
+    /// landmark blocks' inverses `V⁻¹`; `Err(SingularSystem)` if a landmark block is not
+    /// positive definite.
+    fn reduce(
+        &self,
+        ord: &Ordering,
+        lambda: f64,
+    ) -> Result<(Reduced, DVector<f64>, Vec<Matrix3<f64>>), GraphError> {
         let n = ord.n_reduced;
         let mut rhs = -&self.gc;
         let mut vinv = Vec::with_capacity(self.hll.len());
         let mut s = match &self.hcc {
             Reduced::Dense(h) => {
-                let mut s = h.clone();
+                // faer's `Clone` copies entry by entry; the upper triangle is all LLᵀ reads.
+                let mut s = faer::Mat::<f64>::zeros(n, n);
+                for j in 0..n {
+                    s.col_as_slice_mut(j)[..=j].copy_from_slice(&h.col_as_slice(j)[..=j]);
+                }
                 for i in 0..n {
                     s[(i, i)] += lambda;
                 }
@@ -307,6 +398,50 @@ impl Assembly {
             }
             vinv.push(inv);
         }
+        Ok((s, rhs, vinv))
+    }
+
+    /// `H` and `g` with the eliminated landmarks marginalised out (`λ = 0`): the information
+    /// and information vector of the reduced variables, dense and symmetric, in the
+    /// ordering's order.
+    pub fn marginal_system(
+        &self,
+        ord: &Ordering,
+    ) -> Result<(DMatrix<f64>, DVector<f64>), GraphError> {
+        let n = ord.n_reduced;
+        let (s, rhs, _) = self.reduce(ord, 0.0)?;
+        let mut h = DMatrix::zeros(n, n);
+        match &s {
+            Reduced::Dense(m) => {
+                for j in 0..n {
+                    for i in 0..=j {
+                        h[(i, j)] = m[(i, j)];
+                        h[(j, i)] = m[(i, j)];
+                    }
+                }
+            }
+            Reduced::Blocks(blocks) => {
+                for (&(vi, vj), blk) in blocks {
+                    let (oi, oj) = (ord.reduced[vi].1, ord.reduced[vj].1);
+                    for c in 0..blk.ncols() {
+                        for r in 0..blk.nrows() {
+                            if vi != vj || r <= c {
+                                h[(oi + r, oj + c)] = blk[(r, c)];
+                                h[(oj + c, oi + r)] = blk[(r, c)];
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        Ok((h, -rhs))
+    }
+
+    /// Solves `(H + λI) δ = −g`; `Err(SingularSystem)` if a landmark block or the reduced
+    /// system is not positive definite.
+    pub fn solve(&self, ord: &Ordering, lambda: f64) -> Result<Step, GraphError> {
+        let n = ord.n_reduced;
+        let (s, rhs, vinv) = self.reduce(ord, lambda)?;
         let dc = if n == 0 {
             Vec::new()
         } else {
