@@ -520,18 +520,22 @@ fn select(
             .par_chunks(1 << 16)
             .map(|c| c.iter().copied().reduce(f32::max))
             .reduce(|| None, max_of),
-        // Disallowed pixels count as −∞, which only matters when nothing is allowed.
+        // Disallowed pixels count as −∞, which only matters when nothing is allowed. Eight
+        // running maxima (a vectorisable loop); the maximum is the same in any grouping.
         Some(m) => score
             .par_chunks(1 << 16)
             .zip(m.data().par_chunks(1 << 16))
             .map(|(c, a)| {
-                let (mut best, mut any) = (f32::NEG_INFINITY, false);
-                for (&v, &ok) in c.iter().zip(a) {
-                    let ok = ok != 0;
-                    best = best.max(if ok { v } else { f32::NEG_INFINITY });
-                    any |= ok;
+                let mut best = [f32::NEG_INFINITY; 8];
+                let mut any = 0u8;
+                for (c8, a8) in c.chunks(8).zip(a.chunks(8)) {
+                    for ((b, &v), &ok) in best.iter_mut().zip(c8).zip(a8) {
+                        let v = if ok != 0 { v } else { f32::NEG_INFINITY };
+                        *b = larger(*b, v);
+                        any |= ok;
+                    }
                 }
-                any.then_some(best)
+                (any != 0).then(|| best.into_iter().fold(f32::NEG_INFINITY, larger))
             })
             .reduce(|| None, max_of),
     }
@@ -554,7 +558,7 @@ fn select(
             let hmax = |r: usize, dst: &mut [f32]| {
                 let src = &score[r * w..(r + 1) * w];
                 for (d, t) in dst[1..w - 1].iter_mut().zip(src.windows(3)) {
-                    *d = kept(t[0]).max(kept(t[1])).max(kept(t[2]));
+                    *d = larger(larger(kept(t[0]), kept(t[1])), kept(t[2]));
                 }
             };
             // Row r's maxima live at slot r mod 3.
@@ -563,21 +567,32 @@ fn select(
             for r in [y0 - 1, y0] {
                 hmax(r, &mut ring[slot(r)..slot(r) + w]);
             }
+            let everywhere = vec![1u8; if mask.is_none() { w } else { 0 }];
             let mut found = Vec::new();
             for y in y0..y1 {
                 let (su, sm, sd) = (slot(y - 1), slot(y), slot(y + 1));
                 hmax(y + 1, &mut ring[sd..sd + w]);
                 let row = &score[y * w..(y + 1) * w];
-                let ok = mask.map(|m| m.row(y));
+                let ok = mask.map_or(&everywhere[..], |m| m.row(y));
                 let (up, mid, down) = (&ring[su..su + w], &ring[sm..sm + w], &ring[sd..sd + w]);
-                for x in 1..w - 1 {
-                    let v = kept(row[x]);
-                    if v != 0.0
-                        && up[x].max(mid[x]).max(down[x]) <= v
-                        && ok.is_none_or(|a| a[x] != 0)
-                    {
-                        found.push(order_key(v, y * w + x));
+                // Eight pixels at a time into a bit mask (vectorisable), then the hits.
+                let mut x0 = 1;
+                while x0 < w - 1 {
+                    let n = 8.min(w - 1 - x0);
+                    let mut hits = 0u32;
+                    for i in 0..n {
+                        let x = x0 + i;
+                        let v = kept(row[x]);
+                        let top = larger(larger(up[x], mid[x]), down[x]);
+                        let hit = (v != 0.0) & (top <= v) & (ok[x] != 0);
+                        hits |= u32::from(hit) << i;
                     }
+                    while hits != 0 {
+                        let x = x0 + hits.trailing_zeros() as usize;
+                        found.push(order_key(kept(row[x]), y * w + x));
+                        hits &= hits - 1;
+                    }
+                    x0 += n;
                 }
             }
             found
@@ -640,6 +655,13 @@ fn select(
         out.truncate(max_corners);
     }
     out
+}
+
+/// The larger of two scores: `f32::max` for the finite scores of an 8-bit image, written as a
+/// compare and select so that loops over it vectorise.
+#[inline(always)]
+fn larger(a: f32, b: f32) -> f32 {
+    if b > a { b } else { a }
 }
 
 /// A candidate as one sortable word: the score mapped monotonically to u32 (the order of

@@ -213,10 +213,15 @@ pub fn marginalize(
     let lambda = h.view((nm, nm), (ns, ns)) - &hsm * &x;
     let eta = g.rows(nm, ns) - x.transpose() * gm;
     let lambda = (&lambda + lambda.transpose()) * 0.5;
-    let eig = lambda.symmetric_eigen();
-    let max = eig.eigenvalues.max().max(0.0);
+    // faer's blocked symmetric eigensolver (eigenvalues ascending); any orthonormal basis
+    // gives the same `AᵀA` and `Aᵀb`.
+    let eig = faer::Mat::<f64>::from_fn(ns, ns, |i, j| lambda[(i, j)])
+        .self_adjoint_eigen(faer::Side::Lower)
+        .map_err(|e| GraphError::SingularSystem(format!("marginal eigendecomposition: {e:?}")))?;
+    let (values_, vectors) = (eig.S().column_vector(), eig.U());
+    let max = (0..ns).map(|i| values_[i]).fold(0.0, f64::max);
     let keep: Vec<usize> = (0..ns)
-        .filter(|&i| eig.eigenvalues[i] > MARGINAL_RANK_RTOL * max)
+        .filter(|&i| values_[i] > MARGINAL_RANK_RTOL * max)
         .collect();
     if keep.is_empty() {
         return Err(GraphError::SingularSystem(
@@ -226,10 +231,14 @@ pub fn marginalize(
     let mut a = DMatrix::zeros(keep.len(), ns);
     let mut b = DVector::zeros(keep.len());
     for (row, &i) in keep.iter().enumerate() {
-        let s = eig.eigenvalues[i].sqrt();
-        let v = eig.eigenvectors.column(i);
-        a.row_mut(row).copy_from(&(v.transpose() * s));
-        b[row] = -v.dot(&eta) / s;
+        let s = values_[i].sqrt();
+        let v = vectors.col(i);
+        let mut dot = 0.0;
+        for r in 0..ns {
+            a[(row, r)] = v[r] * s;
+            dot += v[r] * eta[r];
+        }
+        b[row] = -dot / s;
     }
     let lin_point = sep
         .iter()

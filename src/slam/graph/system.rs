@@ -138,6 +138,63 @@ enum Reduced {
     Blocks(BTreeMap<(usize, usize), DMatrix<f64>>),
 }
 
+/// One landmark's `Y_a` stacked by rows, one array per column, and the runs of its links that
+/// sit next to each other in the reduced system (a track seen by consecutive keyframes is one
+/// run): the Schur update `S_ab −= Y_a W_bᵀ` (a ≤ b) of a column of `S` is then one long
+/// three-term update per run instead of one per link, which vectorises.
+#[derive(Default)]
+struct StackedY {
+    cols: [Vec<f64>; 3],
+    /// Per link, its first row in `cols`.
+    row: Vec<usize>,
+    /// Runs of links `first..=last` with consecutive offsets.
+    runs: Vec<(usize, usize)>,
+}
+
+impl StackedY {
+    fn subtract_upper(
+        &mut self,
+        links: &[Link],
+        y: &[nalgebra::SMatrix<f64, MAX_DIM, 3>],
+        s: &mut faer::Mat<f64>,
+    ) {
+        for c in &mut self.cols {
+            c.clear();
+        }
+        self.row.clear();
+        self.runs.clear();
+        for (a, (k, ya)) in links.iter().zip(y).enumerate() {
+            self.row.push(self.cols[0].len());
+            for (j, col) in self.cols.iter_mut().enumerate() {
+                col.extend((0..k.dim).map(|r| ya[(r, j)]));
+            }
+            match self.runs.last_mut() {
+                Some((_, last)) if links[*last].offset + links[*last].dim == k.offset => *last = a,
+                _ => self.runs.push((a, a)),
+            }
+        }
+        let [y0, y1, y2] = &self.cols;
+        for (b, kb) in links.iter().enumerate() {
+            for c in 0..kb.dim {
+                let w = [kb.w[(c, 0)], kb.w[(c, 1)], kb.w[(c, 2)]];
+                let col = s.col_as_slice_mut(kb.offset + c);
+                for &(first, last) in &self.runs {
+                    if first > b {
+                        break;
+                    }
+                    let last = last.min(b);
+                    let (r0, r1) = (self.row[first], self.row[last] + links[last].dim);
+                    let dst = &mut col[links[first].offset..][..r1 - r0];
+                    let (a0, a1, a2) = (&y0[r0..r1], &y1[r0..r1], &y2[r0..r1]);
+                    for (i, d) in dst.iter_mut().enumerate() {
+                        *d -= a0[i] * w[0] + a1[i] * w[1] + a2[i] * w[2];
+                    }
+                }
+            }
+        }
+    }
+}
+
 /// Undamped `H` and `g` in the ordering's block structure.
 pub(crate) struct Assembly {
     hcc: Reduced,
@@ -354,6 +411,8 @@ impl Assembly {
                 Reduced::Blocks(s)
             }
         };
+        let mut y: Vec<nalgebra::SMatrix<f64, MAX_DIM, 3>> = Vec::new();
+        let mut stacked = StackedY::default();
         for (l, h) in self.hll.iter().enumerate() {
             let v = h + Matrix3::identity() * lambda;
             let inv = v.cholesky().map(|c| c.inverse()).ok_or_else(|| {
@@ -361,29 +420,22 @@ impl Assembly {
             })?;
             let links = &self.hcl[l];
             // Y_a = W_a V⁻¹ (d_a × 3), so that S_ab −= Y_a W_bᵀ and rhs_a += Y_a g_l.
-            let y: Vec<nalgebra::SMatrix<f64, MAX_DIM, 3>> =
-                links.iter().map(|k| k.w * inv).collect();
-            let yg: Vec<nalgebra::SVector<f64, MAX_DIM>> =
-                y.iter().map(|y| y * self.gl[l]).collect();
-            // `links` is sorted by reduced index, so a ≤ b below.
-            for (a, ka) in links.iter().enumerate() {
+            y.clear();
+            y.extend(links.iter().map(|k| k.w * inv));
+            for (ka, ya) in links.iter().zip(&y) {
+                let yg = ya * self.gl[l];
                 for r in 0..ka.dim {
-                    rhs[ka.offset + r] += yg[a][r];
+                    rhs[ka.offset + r] += yg[r];
                 }
-                for kb in &links[a..] {
-                    // Rows and columns past the variables' dimensions are zero and unused.
-                    let blk = y[a] * kb.w.transpose();
-                    match &mut s {
-                        Reduced::Dense(m) => {
-                            for c in 0..kb.dim {
-                                let col = &mut m.col_as_slice_mut(kb.offset + c)
-                                    [ka.offset..ka.offset + ka.dim];
-                                for (r, v) in col.iter_mut().enumerate() {
-                                    *v -= blk[(r, c)];
-                                }
-                            }
-                        }
-                        Reduced::Blocks(m) => {
+            }
+            // `links` is sorted by reduced index, so a ≤ b below.
+            match &mut s {
+                Reduced::Dense(m) => stacked.subtract_upper(links, &y, m),
+                Reduced::Blocks(m) => {
+                    for (a, ka) in links.iter().enumerate() {
+                        for kb in &links[a..] {
+                            // Rows and columns past the variables' dimensions are zero.
+                            let blk = y[a] * kb.w.transpose();
                             let e = m
                                 .entry((ka.var, kb.var))
                                 .or_insert_with(|| DMatrix::zeros(ka.dim, kb.dim));
