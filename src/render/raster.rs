@@ -46,17 +46,41 @@ struct Projected {
     /// Plane in camera coordinates: n·X = d.
     n: Vector3<f64>,
     d: f64,
+    /// The sign of the projected area (0 for a degenerate projection), orienting the edge
+    /// functions so that inside is ≥ 0 for either winding on screen.
+    sgn: f64,
+    /// Each edge as `u` against `v` on the inside's boundary, `u = pu + slope·(v − pv)`,
+    /// bounding `u` from above (`true`) or below, for a row's span; flat edges bound nothing.
+    edges: [Option<(f64, f64, f64, bool)>; 3],
 }
 
 /// One sample of a band: its random stream after the jitter, its jittered position, and the
-/// nearest hit `(t, triangle)`.
+/// nearest hit so far (distance `t` and triangle, [`NO_HIT`] for none).
 #[derive(Clone, Copy, Debug)]
 pub(super) struct BandSample {
     pub rng: SampleRng,
     pub u: f64,
     pub v: f64,
-    pub hit: Option<(f64, u32)>,
+    t: f64,
+    triangle: u32,
 }
+
+/// The triangle index of a sample that met nothing.
+const NO_HIT: u32 = u32::MAX;
+
+impl BandSample {
+    /// The nearest hit `(t, triangle)`.
+    pub fn hit(&self) -> Option<(f64, u32)> {
+        (self.triangle != NO_HIT).then_some((self.t, self.triangle))
+    }
+}
+
+/// How far beyond a row's span (from its edges' slopes) a sample may still pass the edge
+/// tests, px: the tests' `f64` rounding moves an edge by < 1e-7 px for the slopes that bound a
+/// span (`|Δy| ≥ MIN_SPAN_SLOPE`), so this is a wide margin.
+const SPAN_SLACK_PX: f64 = 1e-3;
+/// Edges flatter than this (|Δy| in px between their corners) do not bound a row's span.
+const MIN_SPAN_SLOPE: f64 = 1e-3;
 
 /// The triangles of one frame, projected and sorted into bands of [`BAND_ROWS`] rows.
 pub(super) struct Rasterizer<'a> {
@@ -114,12 +138,22 @@ impl<'a> Rasterizer<'a> {
                     p[0].0.max(p[1].0).max(p[2].0),
                     p[0].1.max(p[1].1).max(p[2].1),
                 );
+                let [(ax, ay), (bx, by), (cx, cy)] = p;
+                let area = (bx - ax) * (cy - ay) - (by - ay) * (cx - ax);
+                let sgn = if area == 0.0 { 0.0 } else { area.signum() };
+                let edges =
+                    [(p[0], p[1]), (p[1], p[2]), (p[2], p[0])].map(|((pu, pv), (qu, qv))| {
+                        let (du, dv) = (qu - pu, qv - pv);
+                        (dv.abs() >= MIN_SPAN_SLOPE).then(|| (pu, pv, du / dv, sgn * dv > 0.0))
+                    });
                 Some(Projected {
                     id: i as u32,
                     bounds,
                     p,
                     n,
                     d,
+                    sgn,
+                    edges,
                 })
             })
             .collect();
@@ -157,73 +191,133 @@ impl<'a> Rasterizer<'a> {
         by..(by + BAND_ROWS).min(self.rect.3)
     }
 
-    /// Rasterises band `b` into `out` (its rows × the rectangle's columns × samples, row-major,
-    /// samples innermost): every sample's stream, position and nearest front face.
-    pub(super) fn band(&self, b: usize, out: &mut Vec<BandSample>) {
+    /// Rasterises band `b` into `out`: every sample's stream, position and nearest front face,
+    /// for the pixels that some triangle's footprint reaches (the others see nothing).
+    pub(super) fn band(&self, b: usize, out: &mut Band) {
         let k = &self.k;
         let samples = self.samples;
         let (x0, _, x1, _) = self.rect;
         let rows = self.band_rows(b);
         let (by, by1) = (rows.start, rows.end);
-        out.clear();
-        let mut sampler = PixelSampler::new(self.sampling, k.width as usize);
-        for y in by..by1 {
-            for x in x0..x1 {
-                sampler.pixel(x, y);
-                for s in 0..samples {
-                    let (rng, u, v) = sampler.sample(s as u32);
-                    out.push(BandSample {
-                        rng,
-                        u,
-                        v,
-                        hit: None,
-                    });
-                }
-            }
-        }
+        out.samples.clear();
+        out.spans.clear();
+        out.rows.clear();
+        out.rows.resize(by1 - by, (usize::MAX, 0, 0));
+        // Each triangle's columns row by row, and the hull of them per row.
         for &ti in &self.band_tris[b] {
             let t = &self.tris[ti as usize];
             // Jitter reaches half a pixel beyond a pixel's centre.
             let (bx0, by0, bx1, by1t) = t.bounds;
-            let ya = ((by0 - 0.5).floor().max(by as f64)) as usize;
-            let yb = ((by1t + 0.5).ceil().min((by1 - 1) as f64)) as usize;
-            let xa = ((bx0 - 0.5).floor().max(x0 as f64)) as usize;
-            let xb = ((bx1 + 0.5).ceil().min((x1 - 1) as f64)) as usize;
-            // Edge functions, oriented so that inside is ≥ 0 for either winding on screen.
-            let [(ax, ay), (bxp, byp), (cx, cy)] = t.p;
-            let area = (bxp - ax) * (cy - ay) - (byp - ay) * (cx - ax);
-            if area == 0.0 {
+            let ya = (floor(by0 - 0.5).max(by as f64)) as usize;
+            let yb = ((-floor(-(by1t + 0.5))).min((by1 - 1) as f64)) as usize;
+            let xa = floor(bx0 - 0.5).max(x0 as f64);
+            let xb = (-floor(-(bx1 + 0.5))).min((x1 - 1) as f64);
+            if t.sgn == 0.0 {
                 continue;
             }
-            let sgn = area.signum();
             for y in ya..=yb {
-                for x in xa..=xb {
-                    let base = ((y - by) * (x1 - x0) + (x - x0)) * samples;
-                    for sample in &mut out[base..base + samples] {
-                        let (u, v) = (sample.u, sample.v);
-                        let e0 = sgn * ((bxp - ax) * (v - ay) - (byp - ay) * (u - ax));
-                        let e1 = sgn * ((cx - bxp) * (v - byp) - (cy - byp) * (u - bxp));
-                        let e2 = sgn * ((ax - cx) * (v - cy) - (ay - cy) * (u - cx));
-                        if e0 < 0.0 || e1 < 0.0 || e2 < 0.0 {
-                            continue;
-                        }
-                        let dir = Vector3::new((u - k.cx) / k.fx, (v - k.cy) / k.fy, 1.0);
-                        let nd = t.n.dot(&dir);
-                        if nd >= 0.0 {
-                            continue;
-                        }
-                        let dist = t.d / nd * dir.norm();
-                        let better = match sample.hit {
-                            None => true,
-                            Some((best, id)) => dist < best || (dist == best && t.id < id),
-                        };
-                        if better {
-                            sample.hit = Some((dist, t.id));
-                        }
+                // The columns whose samples (within half a pixel of the centre) can pass all
+                // three edge tests on this row: a superset, the tests decide.
+                let (v0, v1) = (y as f64 - 0.5, y as f64 + 0.5);
+                let (mut lo, mut hi) = (xa, xb);
+                for &(pu, pv, slope, upper) in t.edges.iter().flatten() {
+                    let (e0, e1) = (pu + slope * (v0 - pv), pu + slope * (v1 - pv));
+                    if upper {
+                        hi = hi.min(floor(e0.max(e1) + 0.5 + SPAN_SLACK_PX));
+                    } else {
+                        lo = lo.max(-floor(-(e0.min(e1) - 0.5 - SPAN_SLACK_PX)));
                     }
+                }
+                if hi < lo {
+                    continue;
+                }
+                let (lo, hi) = (lo as usize, hi as usize);
+                out.spans.push((ti, y as u32, lo as u32, hi as u32));
+                let row = &mut out.rows[y - by];
+                row.0 = row.0.min(lo);
+                row.1 = row.1.max(hi + 1);
+            }
+        }
+        let mut sampler = PixelSampler::new(self.sampling, k.width as usize);
+        for (yy, row) in out.rows.iter_mut().enumerate() {
+            if row.0 >= row.1 {
+                *row = (0, 0, out.samples.len());
+                continue;
+            }
+            row.2 = out.samples.len();
+            for x in row.0..row.1 {
+                sampler.pixel(x, by + yy);
+                for s in 0..samples {
+                    let (rng, u, v) = sampler.sample(s as u32);
+                    out.samples.push(BandSample {
+                        rng,
+                        u,
+                        v,
+                        t: 0.0,
+                        triangle: NO_HIT,
+                    });
                 }
             }
         }
+        for &(ti, y, lo, hi) in &out.spans {
+            let t = &self.tris[ti as usize];
+            let [(ax, ay), (bxp, byp), (cx, cy)] = t.p;
+            let sgn = t.sgn;
+            let (row_lo, _, row_start) = out.rows[y as usize - by];
+            let first = row_start + (lo as usize - row_lo) * samples;
+            let last = row_start + (hi as usize + 1 - row_lo) * samples;
+            for sample in &mut out.samples[first..last] {
+                let (u, v) = (sample.u, sample.v);
+                let e0 = sgn * ((bxp - ax) * (v - ay) - (byp - ay) * (u - ax));
+                let e1 = sgn * ((cx - bxp) * (v - byp) - (cy - byp) * (u - bxp));
+                let e2 = sgn * ((ax - cx) * (v - cy) - (ay - cy) * (u - cx));
+                if e0 < 0.0 || e1 < 0.0 || e2 < 0.0 {
+                    continue;
+                }
+                let dir = Vector3::new((u - k.cx) / k.fx, (v - k.cy) / k.fy, 1.0);
+                let nd = t.n.dot(&dir);
+                if nd >= 0.0 {
+                    continue;
+                }
+                let dist = t.d / nd * dir.norm();
+                let better = sample.triangle == NO_HIT
+                    || dist < sample.t
+                    || (dist == sample.t && t.id < sample.triangle);
+                if better {
+                    sample.t = dist;
+                    sample.triangle = t.id;
+                }
+            }
+        }
+    }
+}
+
+/// `x.floor()` for the pixel coordinates here (|x| < 2⁶²), without a library call.
+#[inline]
+fn floor(x: f64) -> f64 {
+    let f = x as i64 as f64;
+    if f > x { f - 1.0 } else { f }
+}
+
+/// One band's rasterised samples, with the buffers reused from band to band.
+#[derive(Default)]
+pub(super) struct Band {
+    /// Per row of the band: its first and one-past-last column that holds samples, and where
+    /// its samples start in `samples`.
+    rows: Vec<(usize, usize, usize)>,
+    /// The samples of each row's columns in order, `samples_per_pixel` each, samples innermost.
+    samples: Vec<BandSample>,
+    /// (triangle, row, first and last column) of every triangle's row.
+    spans: Vec<(u32, u32, u32, u32)>,
+}
+
+impl Band {
+    /// Row `yy` of the band (from its first): its columns `x0..x1` and their samples.
+    pub(super) fn row(&self, yy: usize) -> (std::ops::Range<usize>, &[BandSample]) {
+        let (x0, x1, start) = self.rows[yy];
+        let n = self.samples.len();
+        let end = self.rows.get(yy + 1).map_or(n, |r| r.2);
+        (x0..x1, &self.samples[start..end])
     }
 }
 
@@ -247,10 +341,14 @@ pub fn visibility(
     hits.par_chunks_mut(BAND_ROWS * row)
         .enumerate()
         .for_each(|(b, local)| {
-            let mut band = Vec::new();
+            let mut band = Band::default();
             raster.band(b, &mut band);
-            for (slot, sample) in local.iter_mut().zip(&band) {
-                *slot = sample.hit;
+            for (yy, slots) in local.chunks_mut(row).enumerate() {
+                let (cols, band_row) = band.row(yy);
+                let first = (cols.start.max(x0) - x0) * samples;
+                for (slot, sample) in slots[first..].iter_mut().zip(band_row) {
+                    *slot = sample.hit();
+                }
             }
         });
     Some(Visibility {

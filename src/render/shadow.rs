@@ -40,8 +40,55 @@ pub struct ShadowGrid {
     /// highest `w` over the cells such a ray may cross, rounded up to `f32`; mesh triangle
     /// index), in the mesh's order (sorting them by height costs more than it saves).
     blockers: Vec<(f32, u32)>,
+    /// Per cell, the highest of its blockers' heights (−∞ for none): a point above it is clear
+    /// without reading the list.
+    top: Vec<f32>,
     /// A point must lie this far above a blocker's top for it to be ruled out, m.
     margin: f64,
+}
+
+/// What the grid knows about one point: its cell's blockers and how high one must reach.
+#[derive(Clone, Copy, Debug)]
+pub(super) struct CellQuery<'a> {
+    list: &'a [(f32, u32)],
+    top: f32,
+    limit: f64,
+}
+
+impl CellQuery<'_> {
+    /// `true` when no ray from the point within the cone can meet the mesh (exact).
+    pub(super) fn clear(&self) -> bool {
+        (self.top as f64) < self.limit
+    }
+
+    /// Whether `ray` (from the point offset off its surface, within the cone) meets a triangle
+    /// of `tris` (the mesh's, in its order), testing only those that reach above the point: the
+    /// same answer as [`super::bvh::Bvh::occluded`].
+    ///
+    /// `last` is a triangle that stopped an earlier ray (`u32::MAX` for none), tried first:
+    /// neighbouring points are mostly shadowed by the same one. Any triangle that meets the ray
+    /// is among the listed ones, so trying it first changes nothing but the time. On return it
+    /// holds the triangle that stopped this ray, if any did.
+    pub(super) fn occluded(&self, ray: &Ray, tris: &[Tri], last: &mut u32) -> bool {
+        if self.clear() {
+            return false;
+        }
+        if tris
+            .get(*last as usize)
+            .is_some_and(|t| t.intersect(ray, ray.t_max).is_some())
+        {
+            return true;
+        }
+        match self.list.iter().find(|b| {
+            b.0 as f64 >= self.limit && tris[b.1 as usize].intersect(ray, ray.t_max).is_some()
+        }) {
+            Some(b) => {
+                *last = b.1;
+                true
+            }
+            None => false,
+        }
+    }
 }
 
 /// One triangle's footprint on the grid: its cell range and the height of its plane.
@@ -53,6 +100,52 @@ struct Footprint {
     wmax: f64,
     /// `w = gu·a + gv·b + h` when the triangle is not seen edge-on.
     plane: Option<(f64, f64, f64)>,
+    /// The projected corners `(a, b)`.
+    corners: [(f64, f64); 3],
+}
+
+/// Slack on the distance from a triangle's projection within which cells list it, m: far
+/// above the rounding of the projection (≈ 1e-15 m) and of `f32` ray tests (≈ 1 µm at 10 m).
+const FOOTPRINT_SLACK_M: f64 = 1e-5;
+
+impl Footprint {
+    /// The columns `i0..=i1` of cell row `j` within `reach` (L∞, plus the slack) of the
+    /// triangle's projection, or `None`: the triangle's extent in `a` over the row's strip of
+    /// `b` widened by `reach`, widened by `reach` in turn.
+    fn row(&self, j: usize, origin: (f64, f64), cell: f64, reach: f64) -> Option<(usize, usize)> {
+        // Too few cells across for the shape to leave any out.
+        if self.i1 - self.i0 < 2 || self.j1 - self.j0 < 2 {
+            return Some((self.i0, self.i1));
+        }
+        let pad = reach + FOOTPRINT_SLACK_M;
+        let (lo, hi) = (
+            origin.1 + j as f64 * cell - pad,
+            origin.1 + (j + 1) as f64 * cell + pad,
+        );
+        let (mut a0, mut a1) = (f64::INFINITY, f64::NEG_INFINITY);
+        let c = &self.corners;
+        for k in 0..3 {
+            let (p, q) = (c[k], c[(k + 1) % 3]);
+            if (lo..=hi).contains(&p.1) {
+                a0 = a0.min(p.0);
+                a1 = a1.max(p.0);
+            }
+            for edge in [lo, hi] {
+                if (p.1 - edge) * (q.1 - edge) < 0.0 {
+                    let a = p.0 + (edge - p.1) * (q.0 - p.0) / (q.1 - p.1);
+                    a0 = a0.min(a);
+                    a1 = a1.max(a);
+                }
+            }
+        }
+        if a0 > a1 {
+            return None;
+        }
+        // Truncation is the floor here: the grid's origin lies beyond every triangle.
+        let i0 = (((a0 - pad - origin.0) / cell).max(0.0) as usize).max(self.i0);
+        let i1 = (((a1 + pad - origin.0) / cell).max(0.0) as usize).min(self.i1);
+        (i0 <= i1).then_some((i0, i1))
+    }
 }
 
 impl ShadowGrid {
@@ -135,29 +228,44 @@ impl ShadowGrid {
                     j1: (((v1 + drift - origin.1) / cell).floor() as usize).min(ny - 1),
                     wmax,
                     plane,
+                    corners: c.map(|(a, b, _)| (a, b)),
                 };
                 (id as u32, footprint)
             })
             .collect();
-        // Counts, offsets, then the entries: each cell lists the triangles whose bounds come
-        // within `drift` of it.
-        let mut start = vec![0u32; nx * ny + 1];
+        // Each triangle's cells row by row, the counts per cell (as steps where a row's run
+        // starts and ends, summed), offsets, then the entries: each cell lists the triangles
+        // that come within `drift` of it.
+        let mut runs: Vec<(u32, u32, u32)> = Vec::new();
+        let mut run_start = Vec::with_capacity(footprints.len() + 1);
+        let mut steps = vec![0i32; nx * ny + 1];
         for (_, f) in &footprints {
+            run_start.push(runs.len());
             for j in f.j0..=f.j1 {
-                for slot in &mut start[j * nx + f.i0 + 1..=j * nx + f.i1 + 1] {
-                    *slot += 1;
+                if let Some((i0, i1)) = f.row(j, origin, cell, drift) {
+                    runs.push((j as u32, i0 as u32, i1 as u32));
+                    steps[j * nx + i0] += 1;
+                    steps[j * nx + i1 + 1] -= 1;
                 }
             }
         }
-        for k in 1..start.len() {
-            start[k] += start[k - 1];
+        run_start.push(runs.len());
+        let mut start = vec![0u32; nx * ny + 1];
+        let (mut count, mut total) = (0i32, 0u32);
+        for (slot, step) in start[1..].iter_mut().zip(&steps) {
+            count += step;
+            total += count as u32;
+            *slot = total;
         }
         let mut fill: Vec<u32> = start[..nx * ny].to_vec();
         let mut blockers = vec![(0f32, 0u32); start[nx * ny] as usize];
+        let mut top = vec![f32::NEG_INFINITY; nx * ny];
         let span = cell + 2.0 * drift;
-        for (id, f) in &footprints {
-            for j in f.j0..=f.j1 {
-                for i in f.i0..=f.i1 {
+        for (k, (id, f)) in footprints.iter().enumerate() {
+            for &(j, i0, i1) in &runs[run_start[k]..run_start[k + 1]] {
+                let j = j as usize;
+                for i in i0 as usize..=i1 as usize {
+                    let c = j * nx + i;
                     // The plane's maximum over the cell widened by `drift` (where a ray from
                     // the cell may go) is at one of its corners (and never above the triangle's highest corner),
                     // with a hair of slack for rounding.
@@ -175,9 +283,10 @@ impl ShadowGrid {
                     if (h32 as f64) < height {
                         h32 = h32.next_up();
                     }
-                    let slot = &mut fill[j * nx + i];
+                    let slot = &mut fill[c];
                     blockers[*slot as usize] = (h32, *id);
                     *slot += 1;
+                    top[c] = top[c].max(h32);
                 }
             }
         }
@@ -191,13 +300,19 @@ impl ShadowGrid {
             ny,
             start,
             blockers,
+            top,
             margin,
         }
     }
 
-    /// The triangles that could stop a ray from `p` if they reach high enough, and the height
-    /// below which they cannot; `None` when `p` lies outside the grid.
-    fn candidates(&self, p: &Vector3<f64>) -> Option<(&[(f32, u32)], f64)> {
+    /// How many (cell, triangle) entries the grid holds.
+    pub fn entries(&self) -> usize {
+        self.blockers.len()
+    }
+
+    /// The blockers of `p`'s cell and the height below which they cannot stop a ray from it;
+    /// `None` when `p` lies outside the grid.
+    pub(super) fn query(&self, p: &Vector3<f64>) -> Option<CellQuery<'_>> {
         let (a, b, w) = (p.dot(&self.u), p.dot(&self.v), p.dot(&self.dir));
         let fi = (a - self.origin.0) / self.cell;
         let fj = (b - self.origin.1) / self.cell;
@@ -209,27 +324,17 @@ impl ShadowGrid {
             return None;
         }
         let c = j * self.nx + i;
-        let list = &self.blockers[self.start[c] as usize..self.start[c + 1] as usize];
-        Some((list, w - self.margin))
+        Some(CellQuery {
+            list: &self.blockers[self.start[c] as usize..self.start[c + 1] as usize],
+            top: self.top[c],
+            limit: w - self.margin,
+        })
     }
 
     /// `true` when no ray from `p` within the cone can meet the mesh (exact); `false` when the
     /// triangles must be asked.
     pub fn clear(&self, p: &Vector3<f64>) -> bool {
-        self.candidates(p)
-            .is_some_and(|(list, limit)| list.iter().all(|b| (b.0 as f64) < limit))
-    }
-
-    /// Whether `ray` (from `p` offset off its surface, within the cone) meets a triangle of
-    /// `tris` (the mesh's, in its order), testing only those that reach above `p`: the same
-    /// answer as [`super::bvh::Bvh::occluded`]. `None` when `p` lies outside the grid.
-    pub(super) fn occluded(&self, p: &Vector3<f64>, ray: &Ray, tris: &[Tri]) -> Option<bool> {
-        let (list, limit) = self.candidates(p)?;
-        Some(
-            list.iter().any(|b| {
-                b.0 as f64 >= limit && tris[b.1 as usize].intersect(ray, ray.t_max).is_some()
-            }),
-        )
+        self.query(p).is_some_and(|q| q.clear())
     }
 }
 

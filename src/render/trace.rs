@@ -65,9 +65,42 @@ impl Scene {
         normal: &Vector3<f64>,
         dir: &Vector3<f64>,
     ) -> bool {
-        let ray = shadow_ray(point, normal, dir);
-        grid.and_then(|g| g.occluded(point, &ray, &self.tris))
-            .unwrap_or_else(|| self.bvh.occluded(&ray))
+        self.shadowed_aimed(grid, point, normal, || *dir)
+    }
+
+    /// [`Self::shadowed_with`] for a direction `aim` works out only when `grid` cannot rule the
+    /// point lit on its own (a point above all of its cell's blockers is lit whatever the
+    /// direction within the grid's cone); the same answer.
+    pub fn shadowed_aimed(
+        &self,
+        grid: Option<&super::shadow::ShadowGrid>,
+        point: &Vector3<f64>,
+        normal: &Vector3<f64>,
+        aim: impl FnOnce() -> Vector3<f64>,
+    ) -> bool {
+        match grid.and_then(|g| g.query(point).map(|cell| (g, cell))) {
+            Some((_, cell)) if cell.clear() => false,
+            Some((g, cell)) => {
+                let ray = shadow_ray(point, normal, &aim());
+                LAST_BLOCKER.with(|last| {
+                    // The slot of this grid (two lights take turns per sample).
+                    let key = g as *const super::shadow::ShadowGrid as usize;
+                    let slot = match last.iter().position(|s| s.get().0 == key) {
+                        Some(k) => &last[k],
+                        None => {
+                            last[1].set(last[0].get());
+                            last[0].set((key, u32::MAX));
+                            &last[0]
+                        }
+                    };
+                    let mut tri = slot.get().1;
+                    let shadowed = cell.occluded(&ray, &self.tris, &mut tri);
+                    slot.set((key, tri));
+                    shadowed
+                })
+            }
+            None => self.bvh.occluded(&shadow_ray(point, normal, &aim())),
+        }
     }
 
     /// A [`super::shadow::ShadowGrid`] of this scene for shadow rays within `cone_radius` of
@@ -92,6 +125,13 @@ impl Scene {
     ) -> bool {
         self.bvh.occluded(&shadow_ray(point, normal, dir))
     }
+}
+
+thread_local! {
+    /// Per thread, for the last two shadow grids asked: the triangle that stopped their last
+    /// shadowed ray (tried first on the next; see [`super::shadow::CellQuery::occluded`]).
+    static LAST_BLOCKER: [std::cell::Cell<(usize, u32)>; 2] =
+        const { [std::cell::Cell::new((0, u32::MAX)), std::cell::Cell::new((0, u32::MAX))] };
 }
 
 /// The shadow ray from `point` (offset off its surface along `normal`) towards `dir`.
@@ -187,7 +227,8 @@ impl SampleRng {
     /// The next uniform number in [0, 1).
     pub fn uniform(&mut self) -> f64 {
         self.state = self.state.wrapping_add(0x9e37_79b9_7f4a_7c15);
-        (mix64(self.state) >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
+        // Below 2⁵³, so the signed conversion (one instruction) is exact.
+        ((mix64(self.state) >> 11) as i64) as f64 * (1.0 / (1u64 << 53) as f64)
     }
 }
 
@@ -399,15 +440,14 @@ where
             .par_chunks_mut(chunk)
             .zip(coverage.data_mut()[y0 * w..y1 * w].par_chunks_mut(chunk))
             .enumerate()
-            .for_each(|(b, (rad, cov))| {
-                let mut band = Vec::new();
-                raster.band(b, &mut band);
-                for (yy, _) in raster.band_rows(b).enumerate() {
-                    for x in x0..x1 {
-                        let base = (yy * (x1 - x0) + (x - x0)) * n as usize;
+            .for_each_init(super::raster::Band::default, |band, (b, (rad, cov))| {
+                raster.band(b, band);
+                for yy in 0..raster.band_rows(b).len() {
+                    let (cols, samples) = band.row(yy);
+                    for (x, pixel) in cols.zip(samples.chunks_exact(n as usize)) {
                         let (mut sum, mut hits) = (0f64, 0u32);
-                        for sample in &band[base..base + n as usize] {
-                            if let Some((t, tri)) = sample.hit {
+                        for sample in pixel {
+                            if let Some((t, tri)) = sample.hit() {
                                 let mut rng = sample.rng;
                                 sum += sample_radiance(
                                     (t, tri as usize),

@@ -67,21 +67,98 @@ fn smith_g1(alpha2: f64, cos: f64) -> f64 {
 
 /// The BRDF (1/sr) for light from `l` seen from `v` on a surface of normal `n`, all unit.
 pub fn brdf(optics: &VisOptics, n: &Vector3<f64>, l: &Vector3<f64>, v: &Vector3<f64>) -> f64 {
-    let (nl, nv) = (n.dot(l), n.dot(v));
-    if nl <= 0.0 || nv <= 0.0 {
-        return 0.0;
+    let lobe = Lobe::new(optics);
+    let nl = n.dot(l);
+    lobe.eval(n, l, v, nl, smith_g1(lobe.alpha2, nl))
+}
+
+/// A material's [`brdf`] with its constants worked out once.
+#[derive(Clone, Copy, Debug)]
+struct Lobe {
+    /// `ρ_d/π`, 1/sr.
+    diffuse: f64,
+    /// Schlick's `F0`.
+    specular: f64,
+    /// GGX `α²`.
+    alpha2: f64,
+}
+
+impl Lobe {
+    fn new(optics: &VisOptics) -> Self {
+        Self {
+            diffuse: optics.diffuse / std::f64::consts::PI,
+            specular: optics.specular,
+            alpha2: (optics.roughness * optics.roughness).max(1e-8),
+        }
     }
-    let diffuse = optics.diffuse / std::f64::consts::PI;
-    if optics.specular <= 0.0 {
-        return diffuse;
+
+    /// The BRDF given `nl = n·l` and `g1_l`, Smith's masking towards `l` (per triangle and
+    /// light, so worked out once a frame).
+    #[inline]
+    fn eval(
+        &self,
+        n: &Vector3<f64>,
+        l: &Vector3<f64>,
+        v: &Vector3<f64>,
+        nl: f64,
+        g1_l: f64,
+    ) -> f64 {
+        let nv = n.dot(v);
+        if nl <= 0.0 || nv <= 0.0 {
+            return 0.0;
+        }
+        if self.specular <= 0.0 {
+            return self.diffuse;
+        }
+        let h = (l + v).normalize();
+        let nh = n.dot(&h).max(0.0);
+        let alpha2 = self.alpha2;
+        let denom = nh * nh * (alpha2 - 1.0) + 1.0;
+        let d = alpha2 / (std::f64::consts::PI * denom * denom);
+        let g = g1_l * smith_g1(alpha2, nv);
+        self.diffuse + fresnel(self.specular, v.dot(&h)) * d * g / (4.0 * nl * nv)
     }
-    let h = (l + v).normalize();
-    let nh = n.dot(&h).max(0.0);
-    let alpha2 = (optics.roughness * optics.roughness).max(1e-8);
-    let denom = nh * nh * (alpha2 - 1.0) + 1.0;
-    let d = alpha2 / (std::f64::consts::PI * denom * denom);
-    let g = smith_g1(alpha2, nl) * smith_g1(alpha2, nv);
-    diffuse + fresnel(optics.specular, v.dot(&h)) * d * g / (4.0 * nl * nv)
+}
+
+/// What a triangle (flat, one material) takes from a frame's natural light, per sample the same.
+#[derive(Clone, Copy, Debug)]
+struct TriangleLight {
+    lobe: Lobe,
+    /// `n·ŝ`, the Sun's cosine.
+    sun_nl: f64,
+    /// Smith's masking towards the Sun.
+    sun_g1: f64,
+    /// The Earth's albedo radiance `E·ρ_d/π`, W/(m²·sr), when its irradiance `E` is positive.
+    earth: Option<f64>,
+    /// Whether the surface faces the albedo direction (and so takes its shadow ray).
+    faces_earth: bool,
+}
+
+impl TriangleLight {
+    /// Triangle `t` under the Sun towards `sun_dir` and the Earth's albedo `earth`.
+    fn new(scene: &Scene, t: usize, sun_dir: &Vector3<f64>, earth: Option<&EarthAlbedo>) -> Self {
+        let n = scene.normal(t);
+        let optics = &scene.target.materials[scene.target.mesh.triangles[t].material as usize].vis;
+        let lobe = Lobe::new(optics);
+        let sun_nl = n.dot(sun_dir);
+        let (earth_l, faces_earth) = match earth {
+            Some(earth) => {
+                let e = earth.map.lookup(&n).albedo_w_m2;
+                (
+                    (e > 0.0).then(|| e * optics.diffuse / std::f64::consts::PI),
+                    n.dot(&earth.direction) > 0.0,
+                )
+            }
+            None => (None, false),
+        };
+        Self {
+            lobe,
+            sun_nl,
+            sun_g1: smith_g1(lobe.alpha2, sun_nl),
+            earth: earth_l,
+            faces_earth,
+        }
+    }
 }
 
 /// A cone of directions about a unit axis, with the frame its samples are built in.
@@ -119,14 +196,15 @@ impl Cone {
 
 /// What one frame's shading works out once: shortcuts for the shadow rays
 /// ([`super::shadow`]: one grid for the Sun's disc, one for the Earth's albedo direction), the
-/// Sun's cone, and the Earth's albedo irradiance on each triangle (its normal's map lookup).
+/// Sun's cone, and what each triangle takes from the light (its cosines, its material's
+/// constants, the Earth's albedo irradiance from its normal's map lookup).
 #[derive(Clone, Debug, Default)]
 pub struct VisShadows {
     pub sun: Option<ShadowGrid>,
     pub earth: Option<ShadowGrid>,
     sun_cone: Option<Cone>,
-    /// W/m² per mesh triangle (empty without Earth light).
-    earth_albedo_w_m2: Vec<f64>,
+    /// Per mesh triangle (empty under [`VisLight::FullyLit`]).
+    triangles: Vec<TriangleLight>,
 }
 
 impl VisShadows {
@@ -139,7 +217,7 @@ impl VisShadows {
                 sun_angular_radius_rad,
                 earth,
             } => {
-                let ((sun, earth_grid), earth_albedo_w_m2) = rayon::join(
+                let ((sun, earth_grid), triangles) = rayon::join(
                     || {
                         rayon::join(
                             || {
@@ -149,20 +227,19 @@ impl VisShadows {
                             || earth.as_ref().map(|e| scene.shadow_grid(&e.direction, 0.0)),
                         )
                     },
-                    || match earth {
-                        Some(e) => (0..scene.target.mesh.triangles.len())
+                    || {
+                        (0..scene.target.mesh.triangles.len())
                             .into_par_iter()
                             .with_min_len(1024)
-                            .map(|t| e.map.lookup(&scene.normal(t)).albedo_w_m2)
-                            .collect(),
-                        None => Vec::new(),
+                            .map(|t| TriangleLight::new(scene, t, sun_dir, earth.as_ref()))
+                            .collect()
                     },
                 );
                 Self {
                     sun,
                     earth: earth_grid,
                     sun_cone: Some(Cone::new(sun_dir, *sun_angular_radius_rad)),
-                    earth_albedo_w_m2,
+                    triangles,
                 }
             }
         }
@@ -177,10 +254,10 @@ pub fn radiance(
     hit: &SurfaceHit,
     rng: &mut SampleRng,
 ) -> f32 {
-    let optics = &scene.target.materials[hit.material].vis;
     let (n, v) = (&hit.normal, &hit.to_camera);
     match light {
         VisLight::FullyLit { irradiance_w_m2 } => {
+            let optics = &scene.target.materials[hit.material].vis;
             (irradiance_w_m2 * n.dot(v).max(0.0) * brdf(optics, n, v, v)) as f32
         }
         VisLight::Natural {
@@ -189,36 +266,32 @@ pub fn radiance(
             sun_angular_radius_rad,
             earth,
         } => {
+            let t = match shadows.triangles.get(hit.triangle) {
+                Some(t) => *t,
+                None => TriangleLight::new(scene, hit.triangle, sun_dir, earth.as_ref()),
+            };
             let mut l_out = 0.0;
-            let nl = n.dot(sun_dir);
-            if *sun_irradiance_w_m2 > 0.0 && nl > 0.0 {
-                let aim = match &shadows.sun_cone {
+            if *sun_irradiance_w_m2 > 0.0 && t.sun_nl > 0.0 {
+                // The disc is sampled only when the grid cannot rule the point lit on its own
+                // (the sample's stream is not used after it).
+                let aim = || match &shadows.sun_cone {
                     Some(cone) => cone.sample(rng),
                     None => Cone::new(sun_dir, *sun_angular_radius_rad).sample(rng),
                 };
-                if !scene.shadowed_with(shadows.sun.as_ref(), &hit.point, n, &aim) {
-                    l_out += sun_irradiance_w_m2 * nl * brdf(optics, n, sun_dir, v);
+                if !scene.shadowed_aimed(shadows.sun.as_ref(), &hit.point, n, aim) {
+                    l_out += sun_irradiance_w_m2
+                        * t.sun_nl
+                        * t.lobe.eval(n, sun_dir, v, t.sun_nl, t.sun_g1);
                 }
             }
-            if let Some(earth) = earth {
-                let e = match shadows.earth_albedo_w_m2.get(hit.triangle) {
-                    Some(&e) => e,
-                    None => earth.map.lookup(n).albedo_w_m2,
-                };
+            if let (Some(earth), Some(earth_l)) = (earth, t.earth) {
                 // One shadow ray towards the albedo-weighted direction, for surfaces that face
                 // it; a surface facing away sees only the cap's edge on its own side, which a ray
                 // through its own body cannot judge, so it counts as unshadowed.
-                let faces = n.dot(&earth.direction) > 0.0;
-                if e > 0.0
-                    && !(faces
-                        && scene.shadowed_with(
-                            shadows.earth.as_ref(),
-                            &hit.point,
-                            n,
-                            &earth.direction,
-                        ))
+                if !(t.faces_earth
+                    && scene.shadowed_with(shadows.earth.as_ref(), &hit.point, n, &earth.direction))
                 {
-                    l_out += e * optics.diffuse / std::f64::consts::PI;
+                    l_out += earth_l;
                 }
             }
             l_out as f32
