@@ -79,6 +79,8 @@ impl BandSample {
 /// tests, px: the tests' `f64` rounding moves an edge by < 1e-7 px for the slopes that bound a
 /// span (`|Δy| ≥ MIN_SPAN_SLOPE`), so this is a wide margin.
 const SPAN_SLACK_PX: f64 = 1e-3;
+/// Footprints fewer columns wide than this (less one) are scanned whole on every row.
+const NARROW_MIN_COLUMNS: f64 = 3.0;
 /// Edges flatter than this (|Δy| in px between their corners) do not bound a row's span.
 const MIN_SPAN_SLOPE: f64 = 1e-3;
 
@@ -220,7 +222,9 @@ impl<'a> Rasterizer<'a> {
                 // three edge tests on this row: a superset, the tests decide.
                 let (v0, v1) = (y as f64 - 0.5, y as f64 + 0.5);
                 let (mut lo, mut hi) = (xa, xb);
-                for &(pu, pv, slope, upper) in t.edges.iter().flatten() {
+                // A footprint a few columns wide has little to leave out.
+                let narrow = xb - xa >= NARROW_MIN_COLUMNS;
+                for &(pu, pv, slope, upper) in t.edges.iter().flatten().filter(|_| narrow) {
                     let (e0, e1) = (pu + slope * (v0 - pv), pu + slope * (v1 - pv));
                     if upper {
                         hi = hi.min(floor(e0.max(e1) + 0.5 + SPAN_SLACK_PX));

@@ -6,21 +6,26 @@
 //! the cone's tangent times the scene's depth (plus the ray's start offset), `drift` metres. So
 //! each cell lists every triangle that could block a ray starting in it: with back-face culling
 //! only triangles facing away from the light (`n·ŝ` below `sin` of the cone's radius) can, and
-//! only those whose bounds come within `drift` of the cell; with each, the highest `w` its plane
-//! reaches over the cell widened by `drift`. A point is shadowed exactly when one of its
-//! cell's triangles that reaches above it (by more than the start offset) meets its ray, by the
-//! same `f32` Möller–Trumbore test the hierarchy uses; so the answer is the hierarchy's
-//! (`tests::grid_answers_as_the_hierarchy`: no disagreement in 18,002 rays), and a point whose
-//! list holds nothing high enough is lit without a single triangle test (7,345 of 10,403 lit
-//! points in `tests::clear_is_never_said_of_a_shadowed_point`).
+//! only those whose projection comes within `drift` of the cell (row by row of cells, the
+//! triangle's extent over the row's strip); with each, the highest `w` its plane reaches over
+//! the cell widened by `drift`, and per cell the highest of these. A point is shadowed exactly
+//! when one of its cell's triangles that reaches above it (by more than the start offset) meets
+//! its ray, by the same `f32` Möller–Trumbore test the hierarchy uses; so the answer is the
+//! hierarchy's (`tests::grid_answers_as_the_hierarchy`: no disagreement in 18,002 rays), and a
+//! point above its cell's highest blocker is lit without reading the list (6,652 of 10,403 lit
+//! points in `tests::clear_is_never_said_of_a_shadowed_point`). Neighbouring points are mostly
+//! shadowed by the same triangle, so the caller's last blocker is tried first
+//! ([`CellQuery::occluded`]; 76% of a VIS frame's shadowed queries end there).
 
 use nalgebra::Vector3;
 
 use super::bvh::{Ray, Tri};
 use super::mesh::Mesh;
 
-/// Cells across the larger side of the projected scene (at most).
-const GRID_CELLS: f64 = 384.0;
+/// Cells across the larger side of the projected scene (at most). Fewer cells mean fewer
+/// entries to build each frame and longer lists to read: 192 rendered the VIS bench frame
+/// fastest of 96–384 (per frame, 4 ms of single-thread CPU for both grids against 10 ms at 384).
+const GRID_CELLS: f64 = 192.0;
 /// Smallest cell, m.
 const MIN_CELL_M: f64 = 0.01;
 
@@ -79,9 +84,16 @@ impl CellQuery<'_> {
         {
             return true;
         }
-        match self.list.iter().find(|b| {
-            b.0 as f64 >= self.limit && tris[b.1 as usize].intersect(ray, ray.t_max).is_some()
-        }) {
+        // `h as f64 >= limit` exactly when `h >= limit` rounded up to `f32`.
+        let mut limit = self.limit as f32;
+        if (limit as f64) < self.limit {
+            limit = limit.next_up();
+        }
+        match self
+            .list
+            .iter()
+            .find(|b| b.0 >= limit && tris[b.1 as usize].intersect(ray, ray.t_max).is_some())
+        {
             Some(b) => {
                 *last = b.1;
                 true

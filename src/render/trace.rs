@@ -299,14 +299,20 @@ fn rooks(seed: u64, pixel: u64, n: u32, out: &mut [u32]) {
 
 /// Sub-pixel offset in [−½, ½)² of sample `s` of `n` (`m = round(√n)`); draws two numbers from
 /// `rng`.
-fn jitter(s: u32, n: u32, m: u32, rng: &mut SampleRng, rooks: &[u32]) -> (f64, f64) {
+/// With `m² = n`, `cells[s]` is sample `s`'s cell `(s mod m, s div m)` of the `m × m` grid.
+#[inline]
+fn jitter(
+    s: u32,
+    n: u32,
+    m: u32,
+    rng: &mut SampleRng,
+    rooks: &[u32],
+    cells: &[(f64, f64)],
+) -> (f64, f64) {
     let (a, b) = (rng.uniform(), rng.uniform());
     if m * m == n {
-        let (i, j) = (s % m, s / m);
-        (
-            (i as f64 + a) / m as f64 - 0.5,
-            (j as f64 + b) / m as f64 - 0.5,
-        )
+        let (i, j) = cells[s as usize];
+        ((i + a) / m as f64 - 0.5, (j + b) / m as f64 - 0.5)
     } else {
         (
             (s as f64 + a) / n as f64 - 0.5,
@@ -325,6 +331,8 @@ pub(super) struct PixelSampler<'a> {
     m: u32,
     square: bool,
     rooks: Vec<u32>,
+    /// Each sample's cell of the `m × m` grid (when `n` is a square).
+    cells: Vec<(f64, f64)>,
     seed_hash: u64,
     pixel_hash: u64,
     pixel: u64,
@@ -343,6 +351,7 @@ impl<'a> PixelSampler<'a> {
             m,
             square: m * m == n,
             rooks: vec![0; n as usize],
+            cells: (0..n).map(|s| ((s % m) as f64, (s / m) as f64)).collect(),
             seed_hash: SampleRng::seed_hash(sampling.seed),
             pixel_hash: SampleRng::pixel_hash(0),
             pixel: 0,
@@ -364,7 +373,7 @@ impl<'a> PixelSampler<'a> {
     /// pixel position.
     pub(super) fn sample(&self, s: u32) -> (SampleRng, f64, f64) {
         let mut rng = SampleRng::from_hashes(self.seed_hash, self.pixel_hash, s as u64);
-        let (du, dv) = jitter(s, self.n, self.m, &mut rng, &self.rooks);
+        let (du, dv) = jitter(s, self.n, self.m, &mut rng, &self.rooks, &self.cells);
         (rng, self.xy.0 as f64 + du, self.xy.1 as f64 + dv)
     }
 }
