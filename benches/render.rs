@@ -7,19 +7,23 @@
 //! job (same mesh, camera, Sun, resolution and samples, direct light only) and writes the ratio.
 //! The goal: ≥ 10 VIS frames/s at 1 spp, and ≥ 20× Cycles.
 //!
-//! Measured 2026-12-13 on the 2-core machine shared with other jobs (load 2.5–3 on 2 cores), the
-//! renderer before (main at 5da8b23) and after the shadow-grid blocker lists and the band-by-band
-//! raster + shading pass, then Cycles 3.4.1 on the same jobs, in one run (medians):
+//! Measured 2026-12-13 on the 2-core machine shared with other jobs, Cycles 3.4.1 on the same
+//! jobs right after the bench, in one run (medians; Cycles' three renders each):
 //!
-//! | VIS 1024², shadow rays | before | after | Cycles | Cycles / after (before) |
-//! |---|---|---|---|---|
-//! | 1 spp, load ≈ 2.5 | 80.9 ms | 34.0 ms | 331 ms | 9.7× (4.1×) |
-//! | 4 spp, load ≈ 2.5 | 282 ms | 116 ms | 1236 ms | 10.7× (4.4×) |
-//! | 1 spp, load ≈ 3 | 126 ms | 70.5 ms | 433 ms | 6.1× (3.4×) |
-//! | 4 spp, load ≈ 3 | 458 ms | 192 ms | 1332 ms | 6.9× (2.9×) |
+//! | VIS 1024², shadow rays | this bench | Cycles | Cycles / this |
+//! |---|---|---|---|
+//! | 1 spp, load ≈ 3 | 42.8 ms | 374 ms | 8.7× |
+//! | 4 spp, load ≈ 3 | 124 ms | 1316 ms | 10.6× |
+//! | 1 spp, load ≈ 3.7 | 48.1 ms | 351 ms | 7.3× |
+//! | 4 spp, load ≈ 3.7 | 135 ms | 1539 ms | 11.4× |
 //!
-//! The ratio moves with the other jobs' load (the earlier 87.7 ms against Cycles' 224 ms, 2.6×,
-//! was a quieter machine); the images are bit-identical to before. The 20× goal is not met.
+//! The renderer before these figures (main at 1213ef2: 34.0 / 116 ms against Cycles' 331 /
+//! 1236 ms at load ≈ 2.5) and after, timed in one run by a harness rendering the same frame
+//! (load ≈ 3, 2 threads, mean wall of 3 × 20 frames): 1 spp 66.1 → 43.3 ms, 4 spp 189 → 135 ms;
+//! single-thread CPU at 1 spp 60 → 40 ms. The images are bit-identical to before. At these
+//! loads the other jobs hold about one core, so the wall time is close to the CPU time; the ratio
+//! moves with them (10.7× at 4 spp on a quieter machine before, 16× at 4 spp in one run at load
+//! ≈ 4 here). The 20× goal is not met.
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use vistir::render::cloudsat;

@@ -4,14 +4,15 @@
 //! [`trace`]), what each band sees ([`vis`], [`tir`]) and a scenario's frames ([`frame`]).
 //!
 //! **Speed** (`benches/render.rs`, VIS 1024² of `15m-range` frame 0, ≈ 229k target pixels, 2
-//! shared cores): 34 ms a frame at 1 spp and 116 ms at 4 spp, 9.7× and 10.7× faster than
-//! Blender 3.4 Cycles on the same job in the same run (load ≈ 2.5; 6–7× at load ≈ 3). Per frame,
-//! measured as CPU time: rasterising and shading band by band ≈ 24 ms at 1 spp without the
-//! lights' work, the two shadow grids and the per-triangle Earth albedo ≈ 7 ms, the rest
-//! (≈ 30 ms) the shading itself: per sample a GGX BRDF, a cone sample and two shadow queries
-//! (Sun: 163k facing points, over 101k of them ruled clear by their grid cell without a triangle
-//! test; Earth albedo: 66k facing points, most shadowed), each answered from the cell's listed
-//! blockers.
+//! shared cores): 42.8 ms a frame at 1 spp and 124 ms at 4 spp, 8.7× and 10.6× faster than
+//! Blender 3.4 Cycles on the same job in the same run (load ≈ 3, where the other jobs hold about
+//! a core; 7–11× at load ≈ 3.7). Per frame at 1 spp, measured as single-thread CPU time (40 ms
+//! in all): rasterising ≈ 11.5 ms (the rows' spans, the samples' draws and the edge and depth
+//! tests about 1 : 1 : 2), the shadow queries ≈ 12 ms (Sun and Earth albedo; a point above its
+//! cell's highest blocker is lit without a test, most shadowed points are stopped by the
+//! thread's last blocker), the rest of the shading ≈ 10 ms (hit setup, the per-triangle light,
+//! GGX, the disc sample where a shadow ray is needed), the two shadow grids and the triangles'
+//! light ≈ 3 ms, projecting the mesh ≈ 1 ms, the images' memory ≈ 2 ms.
 
 pub mod bvh;
 pub mod cycles;

@@ -4,11 +4,15 @@
 //!
 //! All camera rays start at one point, so "which triangle does this ray meet first" is a
 //! z-buffer over the sample positions: project each triangle once, test the samples inside its
-//! pixel bounds with edge functions (in `f64`, on the sample's exact jittered position), and keep
+//! footprint with edge functions (in `f64`, on the sample's exact jittered position), and keep
 //! the smallest ray distance `t` (ties to the lower triangle index, so the result does not depend
 //! on the order of work). `t` is solved exactly on the triangle's plane along the sample's ray.
-//! Rows of the image are split into bands processed in parallel; each band owns its samples.
-//! Triangles that reach behind the camera make the whole frame fall back to ray casting.
+//! The footprint is worked out row by row from the edges' slopes (the columns a sample within
+//! half a pixel of the row can reach, with [`SPAN_SLACK_PX`] to spare), so the edge tests only
+//! decide near the edges; and samples are drawn only for the columns some footprint reaches (a
+//! pixel no triangle reaches sees nothing whatever its samples). Rows of the image are split into
+//! bands processed in parallel; each band owns its samples. Triangles that reach behind the
+//! camera make the whole frame fall back to ray casting.
 
 use nalgebra::Vector3;
 use rayon::prelude::*;

@@ -360,6 +360,7 @@ impl<'a> PixelSampler<'a> {
     }
 
     /// Moves to pixel `(x, y)`.
+    #[inline]
     pub(super) fn pixel(&mut self, x: usize, y: usize) {
         self.pixel = (y * self.width + x) as u64;
         self.xy = (x, y);
@@ -371,6 +372,7 @@ impl<'a> PixelSampler<'a> {
 
     /// The random stream of sample `s` of the current pixel after its jitter, and the jittered
     /// pixel position.
+    #[inline]
     pub(super) fn sample(&self, s: u32) -> (SampleRng, f64, f64) {
         let mut rng = SampleRng::from_hashes(self.seed_hash, self.pixel_hash, s as u64);
         let (du, dv) = jitter(s, self.n, self.m, &mut rng, &self.rooks, &self.cells);
