@@ -53,9 +53,11 @@ struct Projected {
     /// The sign of the projected area (0 for a degenerate projection), orienting the edge
     /// functions so that inside is ≥ 0 for either winding on screen.
     sgn: f64,
-    /// Each edge as `u` against `v` on the inside's boundary, `u = pu + slope·(v − pv)`,
-    /// bounding `u` from above (`true`) or below, for a row's span; flat edges bound nothing.
-    edges: [Option<(f64, f64, f64, bool)>; 3],
+    /// Each edge as `u` against `v` on the inside's boundary, `u = pu + slope·(v − pv)`, for a
+    /// row's span: bound `k` = 0 bounds `u` from above; `k` = 1 from below, stored negated
+    /// (`−u = −pu − slope·(v − pv)` bounded from above), so both take the same steps; a flat edge
+    /// bounds nothing (`pu = ∞`).
+    edges: [(f64, f64, f64, usize); 3],
 }
 
 /// One sample of a band: its random stream after the jitter, its jittered position, and the
@@ -150,7 +152,11 @@ impl<'a> Rasterizer<'a> {
                 let edges =
                     [(p[0], p[1]), (p[1], p[2]), (p[2], p[0])].map(|((pu, pv), (qu, qv))| {
                         let (du, dv) = (qu - pu, qv - pv);
-                        (dv.abs() >= MIN_SPAN_SLOPE).then(|| (pu, pv, du / dv, sgn * dv > 0.0))
+                        match (dv.abs() >= MIN_SPAN_SLOPE, sgn * dv > 0.0) {
+                            (false, _) => (f64::INFINITY, 0.0, 0.0, 0),
+                            (true, true) => (pu, pv, du / dv, 0),
+                            (true, false) => (-pu, pv, -(du / dv), 1),
+                        }
                     });
                 Some(Projected {
                     id: i as u32,
@@ -225,17 +231,16 @@ impl<'a> Rasterizer<'a> {
                 // The columns whose samples (within half a pixel of the centre) can pass all
                 // three edge tests on this row: a superset, the tests decide.
                 let (v0, v1) = (y as f64 - 0.5, y as f64 + 0.5);
-                let (mut lo, mut hi) = (xa, xb);
+                // `hi` and `−lo`.
+                let mut bound = [xb, -xa];
                 // A footprint a few columns wide has little to leave out.
-                let narrow = xb - xa >= NARROW_MIN_COLUMNS;
-                for &(pu, pv, slope, upper) in t.edges.iter().flatten().filter(|_| narrow) {
-                    let (e0, e1) = (pu + slope * (v0 - pv), pu + slope * (v1 - pv));
-                    if upper {
-                        hi = hi.min(floor(e0.max(e1) + 0.5 + SPAN_SLACK_PX));
-                    } else {
-                        lo = lo.max(-floor(-(e0.min(e1) - 0.5 - SPAN_SLACK_PX)));
+                if xb - xa >= NARROW_MIN_COLUMNS {
+                    for &(pu, pv, slope, k) in &t.edges {
+                        let (e0, e1) = (pu + slope * (v0 - pv), pu + slope * (v1 - pv));
+                        bound[k] = bound[k].min(floor(e0.max(e1) + 0.5 + SPAN_SLACK_PX));
                     }
                 }
+                let (lo, hi) = (-bound[1], bound[0]);
                 if hi < lo {
                     continue;
                 }
