@@ -19,14 +19,14 @@
 //! | 1 spp, load ≈ 4 | 54.1 ms | 476 ms | 8.8× |
 //! | 4 spp, load ≈ 4 | 135 ms | 1624 ms | 12.0× |
 //!
-//! Before these changes (main at 1213ef2) the table read 34.0 / 116 ms against Cycles' 331 /
-//! 1236 ms at load ≈ 2.5 (9.7× / 10.7×). Before and after timed in one run by a harness
-//! rendering the same frame
-//! (2 threads, mean wall of 3 × 20 frames at 1 spp, 3 × 6 at 4 spp): at load ≈ 3, 1 spp 66.1 →
-//! 43.3 ms and 4 spp 189 → 135 ms; at load ≈ 4, 80.5 → 54.3 ms and 213 → 153 ms; single-thread
-//! CPU at 1 spp 60 → 40 ms. The images are bit-identical to before. At these
-//! loads the other jobs hold about one core, so the wall time is close to the CPU time; the ratio
-//! moves with them (one run at load ≈ 4 gave 118 ms against Cycles' 1887 ms at 4 spp, 16×). The 20× goal is not met.
+//! Before these changes (main at 1213ef2) the table read 34.0 / 116 ms against Cycles' 331 / 1236
+//! ms at load ≈ 2.5 (9.7× / 10.7×). Before and after timed in one run by a harness rendering the
+//! same frame (2 threads, mean wall of 3 × 20 frames at 1 spp, 3 × 6 at 4 spp): at load ≈ 3, 1 spp
+//! 66.1 → 43.3 ms and 4 spp 189 → 135 ms; at load ≈ 4, 80.5 → 54.3 ms and 213 → 153 ms;
+//! single-thread CPU at 1 spp 60 → 40 ms. The images are bit-identical to before. At these loads
+//! the other jobs hold about one core, so the wall time is close to the CPU time; the ratio moves
+//! with them (one run at load ≈ 4 gave 118 ms against Cycles' 1887 ms at 4 spp, 16×). The 20× goal
+//! is not met.
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use vistir::render::cloudsat;
