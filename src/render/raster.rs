@@ -67,6 +67,8 @@ pub(super) struct BandSample {
     pub rng: SampleRng,
     pub u: f64,
     pub v: f64,
+    /// The ray's direction in the camera, `((u − cx)/fx, (v − cy)/fy, 1)`.
+    pub dir: (f64, f64),
     t: f64,
     triangle: u32,
 }
@@ -266,6 +268,7 @@ impl<'a> Rasterizer<'a> {
                         rng,
                         u,
                         v,
+                        dir: ((u - k.cx) / k.fx, (v - k.cy) / k.fy),
                         t: 0.0,
                         triangle: NO_HIT,
                     });
@@ -287,7 +290,7 @@ impl<'a> Rasterizer<'a> {
                 if e0 < 0.0 || e1 < 0.0 || e2 < 0.0 {
                     continue;
                 }
-                let dir = Vector3::new((u - k.cx) / k.fx, (v - k.cy) / k.fy, 1.0);
+                let dir = Vector3::new(sample.dir.0, sample.dir.1, 1.0);
                 let nd = t.n.dot(&dir);
                 if nd >= 0.0 {
                     continue;

@@ -428,10 +428,10 @@ where
         }
         _ => None,
     };
-    // The radiance a sample carries back, given its hit.
-    let sample_radiance = |hit: (f64, usize), u: f64, v: f64, rng: &mut SampleRng| {
-        let d_cam = Vector3::new((u - k.cx) / k.fx, (v - k.cy) / k.fy, 1.0);
-        let d = (rot * d_cam).normalize();
+    // The radiance a sample carries back, given its hit and its ray's direction in the camera
+    // (`((u − cx)/fx, (v − cy)/fy)` of its position).
+    let sample_radiance = |hit: (f64, usize), (dx, dy): (f64, f64), rng: &mut SampleRng| {
+        let d = (rot * Vector3::new(dx, dy, 1.0)).normalize();
         let (t, tri) = hit;
         let tr = &scene.target.mesh.triangles[tri];
         let surface = SurfaceHit {
@@ -460,12 +460,8 @@ where
                         for sample in pixel {
                             if let Some((t, tri)) = sample.hit() {
                                 let mut rng = sample.rng;
-                                sum += sample_radiance(
-                                    (t, tri as usize),
-                                    sample.u,
-                                    sample.v,
-                                    &mut rng,
-                                ) as f64;
+                                sum +=
+                                    sample_radiance((t, tri as usize), sample.dir, &mut rng) as f64;
                                 hits += 1;
                             }
                         }
@@ -506,7 +502,7 @@ where
                             })
                             .map(|h| (h.t as f64, h.triangle as usize));
                         if let Some(hit) = hit {
-                            sum += sample_radiance(hit, u, v, &mut rng) as f64;
+                            sum += sample_radiance(hit, (d_cam.x, d_cam.y), &mut rng) as f64;
                             hits += 1;
                         }
                     }
