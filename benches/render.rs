@@ -12,6 +12,8 @@
 //!
 //! | VIS 1024², shadow rays | this bench | Cycles | Cycles / this |
 //! |---|---|---|---|
+//! | 1 spp, load ≈ 3.7, at 1876a5a | 42.1 ms | 460 ms | 10.9× |
+//! | 4 spp, load ≈ 3.7, at 1876a5a | 121 ms | 1345 ms | 11.1× |
 //! | 1 spp, load ≈ 3 | 42.8 ms | 374 ms | 8.7× |
 //! | 4 spp, load ≈ 3 | 124 ms | 1316 ms | 10.6× |
 //! | 1 spp, load ≈ 3.7 | 48.1 ms | 351 ms | 7.3× |
@@ -19,14 +21,15 @@
 //! | 1 spp, load ≈ 4 | 54.1 ms | 476 ms | 8.8× |
 //! | 4 spp, load ≈ 4 | 135 ms | 1624 ms | 12.0× |
 //!
-//! Before these changes (main at 1213ef2) the table read 34.0 / 116 ms against Cycles' 331 / 1236
-//! ms at load ≈ 2.5 (9.7× / 10.7×). Before and after timed in one run by a harness rendering the
-//! same frame (2 threads, mean wall of 3 × 20 frames at 1 spp, 3 × 6 at 4 spp): at load ≈ 3, 1 spp
-//! 66.1 → 43.3 ms and 4 spp 189 → 135 ms; at load ≈ 4, 80.5 → 54.3 ms and 213 → 153 ms;
-//! single-thread CPU at 1 spp 60 → 40 ms. The images are bit-identical to before. At these loads
-//! the other jobs hold about one core, so the wall time is close to the CPU time; the ratio moves
-//! with them (one run at load ≈ 4 gave 118 ms against Cycles' 1887 ms at 4 spp, 16×). The 20× goal
-//! is not met.
+//! Earlier rows are of the commits before 1876a5a (within a millisecond or two of it). Before these
+//! changes (main at 1213ef2) the table read 34.0 / 116 ms against Cycles' 331 / 1236 ms at load ≈
+//! 2.5 (9.7× / 10.7×). Before and after timed in one run by a harness rendering the same frame (2
+//! threads, mean wall of 3 × 20 frames at 1 spp, 3 × 6 at 4 spp), with 1876a5a at load ≈ 3.7: 1 spp
+//! 75.4 → 42.9 ms, 4 spp 180 → 110 ms; single-thread CPU at 1 spp 58.7 → 37.7 ms (earlier commits
+//! at load ≈ 3: 66.1 → 43.3 ms and 189 → 135 ms; at load ≈ 4: 80.5 → 54.3 ms and 213 → 153 ms). The
+//! images are bit-identical to before. At these loads the other jobs hold about one core, so the
+//! wall time is close to the CPU time; the ratio moves with them (one run at load ≈ 4 gave 118 ms
+//! against Cycles' 1887 ms at 4 spp, 16×). The 20× goal is not met.
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use vistir::render::cloudsat;
