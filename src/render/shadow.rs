@@ -15,7 +15,7 @@
 //! point above its cell's highest blocker is lit without reading the list (6,652 of 10,403 lit
 //! points in `tests::clear_is_never_said_of_a_shadowed_point`). Neighbouring points are mostly
 //! shadowed by the same triangle, so the caller's last blocker is tried first
-//! ([`CellQuery::occluded`]; 75.6k of a VIS frame's 99k shadowed queries ended there, counted
+//! (`CellQuery::occluded`; 75.6k of a VIS frame's 99k shadowed queries ended there, counted
 //! with 384 cells).
 
 use nalgebra::Vector3;
