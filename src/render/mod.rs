@@ -3,15 +3,17 @@
 //! light of the Earth ([`earth`]), the ray tracer ([`bvh`], [`raster`] for camera visibility,
 //! [`trace`]), what each band sees ([`vis`], [`tir`]) and a scenario's frames ([`frame`]).
 //!
-//! **Speed** (`benches/render.rs`, VIS 1024² of `15m-range` frame 0, ≈ 229k target pixels, 2
-//! shared cores): 34 ms a frame at 1 spp and 116 ms at 4 spp, 9.7× and 10.7× faster than
-//! Blender 3.4 Cycles on the same job in the same run (load ≈ 2.5; 6–7× at load ≈ 3). Per frame,
-//! measured as CPU time: rasterising and shading band by band ≈ 24 ms at 1 spp without the
-//! lights' work, the two shadow grids and the per-triangle Earth albedo ≈ 7 ms, the rest
-//! (≈ 30 ms) the shading itself: per sample a GGX BRDF, a cone sample and two shadow queries
-//! (Sun: 163k facing points, over 101k of them ruled clear by their grid cell without a triangle
-//! test; Earth albedo: 66k facing points, most shadowed), each answered from the cell's listed
-//! blockers.
+//! **Speed** (`benches/render.rs`, VIS 1024² of `15m-range` frame 0, ≈ 229k target pixels, 2 shared
+//! cores): 42.1 ms a frame at 1 spp and 121 ms at 4 spp, 10.9× and 11.1× faster than Blender 3.4
+//! Cycles on the same job in the same run (load ≈ 3.7, where the other jobs hold about a core;
+//! 7–12× in other runs at loads 3–4; main at 1213ef2 took 75 / 180 ms in the same run, timed by a
+//! harness rendering the same frame). Per frame at 1 spp, measured as single-thread CPU time (38–40
+//! ms in all): rasterising ≈ 11.5 ms (the rows' spans, the samples' draws and the edge and depth
+//! tests about 1 : 1 : 2), the shadow queries ≈ 12 ms (Sun and Earth albedo; a point above its
+//! cell's highest blocker is lit without a test, most shadowed points are stopped by the thread's
+//! last blocker), the rest of the shading ≈ 10 ms (hit setup, the per-triangle light, GGX, the disc
+//! sample where a shadow ray is needed), the two shadow grids and the triangles' light ≈ 3 ms,
+//! projecting the mesh ≈ 1 ms, the images' memory ≈ 2 ms.
 
 pub mod bvh;
 pub mod cycles;

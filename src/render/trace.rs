@@ -65,9 +65,42 @@ impl Scene {
         normal: &Vector3<f64>,
         dir: &Vector3<f64>,
     ) -> bool {
-        let ray = shadow_ray(point, normal, dir);
-        grid.and_then(|g| g.occluded(point, &ray, &self.tris))
-            .unwrap_or_else(|| self.bvh.occluded(&ray))
+        self.shadowed_aimed(grid, point, normal, || *dir)
+    }
+
+    /// [`Self::shadowed_with`] for a direction `aim` works out only when `grid` cannot rule the
+    /// point lit on its own (a point above all of its cell's blockers is lit whatever the
+    /// direction within the grid's cone); the same answer.
+    pub fn shadowed_aimed(
+        &self,
+        grid: Option<&super::shadow::ShadowGrid>,
+        point: &Vector3<f64>,
+        normal: &Vector3<f64>,
+        aim: impl FnOnce() -> Vector3<f64>,
+    ) -> bool {
+        match grid.and_then(|g| g.query(point).map(|cell| (g, cell))) {
+            Some((_, cell)) if cell.clear() => false,
+            Some((g, cell)) => {
+                let ray = shadow_ray(point, normal, &aim());
+                LAST_BLOCKER.with(|last| {
+                    // The slot of this grid (two lights take turns per sample).
+                    let key = g as *const super::shadow::ShadowGrid as usize;
+                    let slot = match last.iter().position(|s| s.get().0 == key) {
+                        Some(k) => &last[k],
+                        None => {
+                            last[1].set(last[0].get());
+                            last[0].set((key, u32::MAX));
+                            &last[0]
+                        }
+                    };
+                    let mut tri = slot.get().1;
+                    let shadowed = cell.occluded(&ray, &self.tris, &mut tri);
+                    slot.set((key, tri));
+                    shadowed
+                })
+            }
+            None => self.bvh.occluded(&shadow_ray(point, normal, &aim())),
+        }
     }
 
     /// A [`super::shadow::ShadowGrid`] of this scene for shadow rays within `cone_radius` of
@@ -92,6 +125,13 @@ impl Scene {
     ) -> bool {
         self.bvh.occluded(&shadow_ray(point, normal, dir))
     }
+}
+
+thread_local! {
+    /// Per thread, for the last two shadow grids asked: the triangle that stopped their last
+    /// shadowed ray (tried first on the next; see [`super::shadow::CellQuery::occluded`]).
+    static LAST_BLOCKER: [std::cell::Cell<(usize, u32)>; 2] =
+        const { [std::cell::Cell::new((0, u32::MAX)), std::cell::Cell::new((0, u32::MAX))] };
 }
 
 /// The shadow ray from `point` (offset off its surface along `normal`) towards `dir`.
@@ -187,7 +227,8 @@ impl SampleRng {
     /// The next uniform number in [0, 1).
     pub fn uniform(&mut self) -> f64 {
         self.state = self.state.wrapping_add(0x9e37_79b9_7f4a_7c15);
-        (mix64(self.state) >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
+        // Below 2⁵³, so the signed conversion (one instruction) is exact.
+        ((mix64(self.state) >> 11) as i64) as f64 * (1.0 / (1u64 << 53) as f64)
     }
 }
 
@@ -258,14 +299,20 @@ fn rooks(seed: u64, pixel: u64, n: u32, out: &mut [u32]) {
 
 /// Sub-pixel offset in [−½, ½)² of sample `s` of `n` (`m = round(√n)`); draws two numbers from
 /// `rng`.
-fn jitter(s: u32, n: u32, m: u32, rng: &mut SampleRng, rooks: &[u32]) -> (f64, f64) {
+/// With `m² = n`, `cells[s]` is sample `s`'s cell `(s mod m, s div m)` of the `m × m` grid.
+#[inline]
+fn jitter(
+    s: u32,
+    n: u32,
+    m: u32,
+    rng: &mut SampleRng,
+    rooks: &[u32],
+    cells: &[(f64, f64)],
+) -> (f64, f64) {
     let (a, b) = (rng.uniform(), rng.uniform());
     if m * m == n {
-        let (i, j) = (s % m, s / m);
-        (
-            (i as f64 + a) / m as f64 - 0.5,
-            (j as f64 + b) / m as f64 - 0.5,
-        )
+        let (i, j) = cells[s as usize];
+        ((i + a) / m as f64 - 0.5, (j + b) / m as f64 - 0.5)
     } else {
         (
             (s as f64 + a) / n as f64 - 0.5,
@@ -284,6 +331,8 @@ pub(super) struct PixelSampler<'a> {
     m: u32,
     square: bool,
     rooks: Vec<u32>,
+    /// Each sample's cell of the `m × m` grid (when `n` is a square).
+    cells: Vec<(f64, f64)>,
     seed_hash: u64,
     pixel_hash: u64,
     pixel: u64,
@@ -302,6 +351,7 @@ impl<'a> PixelSampler<'a> {
             m,
             square: m * m == n,
             rooks: vec![0; n as usize],
+            cells: (0..n).map(|s| ((s % m) as f64, (s / m) as f64)).collect(),
             seed_hash: SampleRng::seed_hash(sampling.seed),
             pixel_hash: SampleRng::pixel_hash(0),
             pixel: 0,
@@ -310,6 +360,7 @@ impl<'a> PixelSampler<'a> {
     }
 
     /// Moves to pixel `(x, y)`.
+    #[inline]
     pub(super) fn pixel(&mut self, x: usize, y: usize) {
         self.pixel = (y * self.width + x) as u64;
         self.xy = (x, y);
@@ -321,9 +372,10 @@ impl<'a> PixelSampler<'a> {
 
     /// The random stream of sample `s` of the current pixel after its jitter, and the jittered
     /// pixel position.
+    #[inline]
     pub(super) fn sample(&self, s: u32) -> (SampleRng, f64, f64) {
         let mut rng = SampleRng::from_hashes(self.seed_hash, self.pixel_hash, s as u64);
-        let (du, dv) = jitter(s, self.n, self.m, &mut rng, &self.rooks);
+        let (du, dv) = jitter(s, self.n, self.m, &mut rng, &self.rooks, &self.cells);
         (rng, self.xy.0 as f64 + du, self.xy.1 as f64 + dv)
     }
 }
@@ -376,10 +428,10 @@ where
         }
         _ => None,
     };
-    // The radiance a sample carries back, given its hit.
-    let sample_radiance = |hit: (f64, usize), u: f64, v: f64, rng: &mut SampleRng| {
-        let d_cam = Vector3::new((u - k.cx) / k.fx, (v - k.cy) / k.fy, 1.0);
-        let d = (rot * d_cam).normalize();
+    // The radiance a sample carries back, given its hit and its ray's direction in the camera
+    // (`((u − cx)/fx, (v − cy)/fy)` of its position).
+    let sample_radiance = |hit: (f64, usize), (dx, dy): (f64, f64), rng: &mut SampleRng| {
+        let d = (rot * Vector3::new(dx, dy, 1.0)).normalize();
         let (t, tri) = hit;
         let tr = &scene.target.mesh.triangles[tri];
         let surface = SurfaceHit {
@@ -399,22 +451,17 @@ where
             .par_chunks_mut(chunk)
             .zip(coverage.data_mut()[y0 * w..y1 * w].par_chunks_mut(chunk))
             .enumerate()
-            .for_each(|(b, (rad, cov))| {
-                let mut band = Vec::new();
-                raster.band(b, &mut band);
-                for (yy, _) in raster.band_rows(b).enumerate() {
-                    for x in x0..x1 {
-                        let base = (yy * (x1 - x0) + (x - x0)) * n as usize;
+            .for_each_init(super::raster::Band::default, |band, (b, (rad, cov))| {
+                raster.band(b, band);
+                for yy in 0..raster.band_rows(b).len() {
+                    let (cols, samples) = band.row(yy);
+                    for (x, pixel) in cols.zip(samples.chunks_exact(n as usize)) {
                         let (mut sum, mut hits) = (0f64, 0u32);
-                        for sample in &band[base..base + n as usize] {
-                            if let Some((t, tri)) = sample.hit {
+                        for sample in pixel {
+                            if let Some((t, tri)) = sample.hit() {
                                 let mut rng = sample.rng;
-                                sum += sample_radiance(
-                                    (t, tri as usize),
-                                    sample.u,
-                                    sample.v,
-                                    &mut rng,
-                                ) as f64;
+                                sum +=
+                                    sample_radiance((t, tri as usize), sample.dir, &mut rng) as f64;
                                 hits += 1;
                             }
                         }
@@ -455,7 +502,7 @@ where
                             })
                             .map(|h| (h.t as f64, h.triangle as usize));
                         if let Some(hit) = hit {
-                            sum += sample_radiance(hit, u, v, &mut rng) as f64;
+                            sum += sample_radiance(hit, (d_cam.x, d_cam.y), &mut rng) as f64;
                             hits += 1;
                         }
                     }
