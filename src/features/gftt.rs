@@ -389,6 +389,12 @@ fma_variant!(sobel_row_any, sobel_row_fma, sobel_row,
 fma_variant!(sobel_column_any, sobel_column_fma, sobel_column,
     (rows: [&[f32]; 5], f0: f32, f1: f32, out: [&mut [f32]; 3]));
 
+// The selection's scans: compares and maxima only, the same bits with or without AVX2.
+fma_variant!(hmax3_any, hmax3_avx2, hmax3, (src: &[f32], thresh: f32, dst: &mut [f32]));
+fma_variant!(scan_row_any, scan_row_avx2, scan_row,
+    (row: &[f32], around: [&[f32]; 3], ok: &[u8], thresh: f32, base: usize,
+     found: &mut Vec<u64>));
+
 fma_variant!(box_row_any, box_row_fma, box_row,
     (c: &[f32], bx: &[usize], block: usize, out: &mut [f64]));
 fma_variant!(score_row_any, score_row_fma, score_row,
@@ -541,7 +547,6 @@ fn select(
     }
     .unwrap_or(0.0);
     let thresh = (max as f64 * p.quality_level) as f32;
-    let kept = |v: f32| if v > thresh { v } else { 0.0 };
     // Local maxima of the thresholded map: a pixel is a candidate when it is above the
     // threshold, allowed, and no smaller than the maximum of its 3×3 neighbourhood. The
     // neighbourhood maximum is the maximum of three horizontal 3-maxima, kept for the strip's
@@ -556,10 +561,7 @@ fn select(
         .map(|y0| {
             let y1 = (y0 + STRIP).min(interior.end);
             let hmax = |r: usize, dst: &mut [f32]| {
-                let src = &score[r * w..(r + 1) * w];
-                for (d, t) in dst[1..w - 1].iter_mut().zip(src.windows(3)) {
-                    *d = larger(larger(kept(t[0]), kept(t[1])), kept(t[2]));
-                }
+                hmax3_any(&score[r * w..(r + 1) * w], thresh, dst);
             };
             // Row r's maxima live at slot r mod 3.
             let slot = |r: usize| (r % 3) * w;
@@ -575,25 +577,7 @@ fn select(
                 let row = &score[y * w..(y + 1) * w];
                 let ok = mask.map_or(&everywhere[..], |m| m.row(y));
                 let (up, mid, down) = (&ring[su..su + w], &ring[sm..sm + w], &ring[sd..sd + w]);
-                // Eight pixels at a time into a bit mask (vectorisable), then the hits.
-                let mut x0 = 1;
-                while x0 < w - 1 {
-                    let n = 8.min(w - 1 - x0);
-                    let mut hits = 0u32;
-                    for i in 0..n {
-                        let x = x0 + i;
-                        let v = kept(row[x]);
-                        let top = larger(larger(up[x], mid[x]), down[x]);
-                        let hit = (v != 0.0) & (top <= v) & (ok[x] != 0);
-                        hits |= u32::from(hit) << i;
-                    }
-                    while hits != 0 {
-                        let x = x0 + hits.trailing_zeros() as usize;
-                        found.push(order_key(kept(row[x]), y * w + x));
-                        hits &= hits - 1;
-                    }
-                    x0 += n;
-                }
+                scan_row_any(row, [up, mid, down], ok, thresh, y * w, &mut found);
             }
             found
         })
@@ -655,6 +639,58 @@ fn select(
         out.truncate(max_corners);
     }
     out
+}
+
+/// A score above the quality threshold, else 0.
+#[inline(always)]
+fn kept(v: f32, thresh: f32) -> f32 {
+    if v > thresh { v } else { 0.0 }
+}
+
+/// `dst[x]` = the largest kept score among `src[x − 1 ..= x + 1]`, for the interior columns.
+#[inline(always)]
+fn hmax3(src: &[f32], thresh: f32, dst: &mut [f32]) {
+    let w = src.len();
+    for (d, t) in dst[1..w - 1].iter_mut().zip(src.windows(3)) {
+        *d = larger(
+            larger(kept(t[0], thresh), kept(t[1], thresh)),
+            kept(t[2], thresh),
+        );
+    }
+}
+
+/// Appends the candidates of one score row (pixel index `base + x`): kept, allowed by `ok`,
+/// and no smaller than the 3×3 maximum (`around`: the horizontal maxima of the rows above, at
+/// and below). Eight pixels at a time into a bit mask (vectorisable), then the hits in order.
+#[inline(always)]
+fn scan_row(
+    row: &[f32],
+    around: [&[f32]; 3],
+    ok: &[u8],
+    thresh: f32,
+    base: usize,
+    found: &mut Vec<u64>,
+) {
+    let w = row.len();
+    let [up, mid, down] = around;
+    let mut x0 = 1;
+    while x0 < w - 1 {
+        let n = 8.min(w - 1 - x0);
+        let mut hits = 0u32;
+        for i in 0..n {
+            let x = x0 + i;
+            let v = kept(row[x], thresh);
+            let top = larger(larger(up[x], mid[x]), down[x]);
+            let hit = (v != 0.0) & (top <= v) & (ok[x] != 0);
+            hits |= u32::from(hit) << i;
+        }
+        while hits != 0 {
+            let x = x0 + hits.trailing_zeros() as usize;
+            found.push(order_key(kept(row[x], thresh), base + x));
+            hits &= hits - 1;
+        }
+        x0 += n;
+    }
 }
 
 /// The larger of two scores: `f32::max` for the finite scores of an 8-bit image, written as a

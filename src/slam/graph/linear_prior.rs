@@ -13,6 +13,13 @@
 //! `b = −D^−½ Vᵀ η` from `Λ = V D Vᵀ`, keeping eigenvalues above
 //! [`MARGINAL_RANK_RTOL`]·max, so `AᵀA = Λ` and `Aᵀb = −η` also when `Λ` is rank-deficient
 //! (a gauge freedom). Checked against gtsam in `tests/graph_gtsam.rs`.
+//!
+//! Landmarks in `M` that no factor shares with another landmark are eliminated first, 3×3
+//! block by block, with the solver's Schur complement (`system.rs`), and the rest of `M`
+//! densely: the marginal does not depend on the order, only its rounding does. The prior keeps
+//! its Gram matrix `AᵀA`, formed once ([`Factor::gram`]), which the solver adds to `H` at every
+//! linearisation instead of forming it again (for a prior on ~150 scalars that product was the
+//! largest part of assembling `H`).
 
 use nalgebra::{DMatrix, DVector};
 use serde_json::{Value as Json, json};

@@ -329,7 +329,9 @@ impl Assembly {
                                 offset: oj,
                             },
                         ) if vi <= vj => match &mut a.hcc {
-                            Reduced::Dense(h) => for_each_h(lin, &cols, i, j, |r, c, v| h[(oi + r, oj + c)] += v),
+                            Reduced::Dense(h) => {
+                                for_each_h(lin, &cols, i, j, |r, c, v| h[(oi + r, oj + c)] += v)
+                            }
                             Reduced::Blocks(b) => {
                                 let blk = b
                                     .entry((vi, vj))

@@ -128,17 +128,21 @@ pub const TIME_EPS_S: f64 = 1e-9;
 /// constant for all practical purposes. Same floor (in (rad/s)²/s) for the gyro.
 pub const MIN_BIAS_WALK_DENSITY: f64 = 1e-16;
 
-/// The VIO's Levenberg–Marquardt: gtsam's defaults with at most 5 accepted steps and λ capped
-/// at 1. Kimera runs one incremental Gauss–Newton (iSAM2) update per keyframe; each window
-/// here starts from the previous one's solution plus the IMU prediction of the new state, so
-/// a few steps converge it, and the λ trials past 1 — four orders of magnitude below the pose
-/// blocks of the Hessian at 15 m with σ = 3 px — only confirm that no step decreases the cost
-/// any more (the fixed-lag loop climbs λ to its upper bound before it stops). Measured on the
-/// synthetic 15m-range run (150 frames, 0.5 px, the paper's IMU): mean position error 0.0966 m
-/// either way, max 0.270 m (0.294 m with gtsam's), median per-frame latency 36 ms against 50 ms.
+/// The VIO's Levenberg–Marquardt: gtsam's defaults with at most 2 accepted steps per keyframe
+/// and λ capped at 1. Kimera-VIO (its `BackendParams::numOptimize_` = 2) updates its iSAM2
+/// smoother twice per keyframe, one Gauss–Newton step each; two LM steps here are the same
+/// budget. Each window starts from the previous one's solution plus the IMU prediction of the
+/// new state, so the steps only refine it, and the λ trials past 1 — four orders of magnitude
+/// below the pose blocks of the Hessian at 15 m with σ = 3 px — only confirm that no step
+/// decreases the cost any more. Measured against 5 steps with everything else equal: the
+/// synthetic orbit (556 frames, 0.5 px, the paper's IMU) 0.627 / 1.148 m mean / max position
+/// error against 0.663 / 1.234 m; the noise-free orbit unchanged (9.22 mm max); the rendered
+/// first orbit TIR 1.006 / 2.030 m against 1.262 / 2.082 m and VIS 2.00 / 4.41 m against
+/// 1.94 / 4.09 m (VIS is IMU-only through the eclipse, where rounding-level differences at its
+/// start decide the error after it).
 pub fn vio_lm_params() -> LmParams {
     LmParams {
-        max_iterations: 5,
+        max_iterations: 2,
         lambda_upper_bound: 1.0,
         ..LmParams::default()
     }
@@ -171,7 +175,7 @@ pub struct VioParams {
     /// stretch without samples is an [`SlamError::ImuGap`]. Default 1 (ten periods at 10 Hz).
     pub max_imu_gap_s: f64,
     /// Levenberg–Marquardt of each smoother update. Default [`vio_lm_params`]: gtsam's, with
-    /// at most 5 accepted steps and λ capped at 1.
+    /// at most 2 accepted steps and λ capped at 1.
     pub lm: LmParams,
     /// What happens to the landmarks an expiring keyframe saw. Default
     /// [`LandmarkLinks::MarginalizeWithExpired`] (Kimera's smart-factor behaviour, see the
