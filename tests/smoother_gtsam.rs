@@ -443,7 +443,7 @@ fn smoother_rejects_bad_input_and_stays_unchanged() {
 }
 
 /// Worst difference between [`LandmarkLinks::MarginalizeWithExpired`] and gtsam's rule with the
-/// same landmarks re-stamped by the caller to expire now: measured 2.8e-17 (the two marginalise
+/// same landmarks re-stamped by the caller to expire now: measured 5.6e-17 (the two marginalise
 /// the same keys in another order; the bound allows a few ulps of order-one values).
 const RESTAMP_TOL: f64 = 1e-15;
 

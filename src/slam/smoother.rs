@@ -51,7 +51,7 @@
 //! sit up to 0.27 from their linearisation point — without the first-estimate rule the two
 //! differ by up to 0.96 m on the same sequence. [`LandmarkLinks::MarginalizeWithExpired`] on
 //! the same sequence equals gtsam's rule with the linked landmarks re-stamped to expire at
-//! once, to 2.8e-17 (117 landmarks marginalised early). Cost: every LM trial evaluates the
+//! once, to 5.6e-17 (117 landmarks marginalised early). Cost: every LM trial evaluates the
 //! whole window; the solve eliminates the landmarks by Schur complement and factors the
 //! reduced system dense (up to 2000 scalars) or sparse ([`crate::slam::graph`]).
 

@@ -18,8 +18,8 @@
 //! block by block, with the solver's Schur complement (`system.rs`), and the rest of `M`
 //! densely: the marginal does not depend on the order, only its rounding does. The prior keeps
 //! its Gram matrix `AᵀA`, formed once ([`Factor::gram`]), which the solver adds to `H` at every
-//! linearisation instead of forming it again (for a prior on ~150 scalars that product was the
-//! largest part of assembling `H`).
+//! linearisation instead of forming it again (in the VIO window that product was a fifth of
+//! the instructions spent assembling `H`, measured with callgrind).
 
 use nalgebra::{DMatrix, DVector};
 use serde_json::{Value as Json, json};
