@@ -45,14 +45,14 @@ impl Visibility {
 struct Projected {
     id: u32,
     bounds: (f64, f64, f64, f64),
-    /// Projected corners.
-    p: [(f64, f64); 3],
     /// Plane in camera coordinates: n·X = d.
     n: Vector3<f64>,
     d: f64,
     /// The sign of the projected area (0 for a degenerate projection), orienting the edge
     /// functions so that inside is ≥ 0 for either winding on screen.
     sgn: f64,
+    /// The three edge functions `a·u + b·v + c`, oriented by `sgn` (inside is ≥ 0).
+    edge_fns: [(f64, f64, f64); 3],
     /// Each edge as `u` against `v` on the inside's boundary, `u = pu + slope·(v − pv)`, for a
     /// row's span: bound `k` = 0 bounds `u` from above; `k` = 1 from below, stored negated
     /// (`−u = −pu − slope·(v − pv)` bounded from above), so both take the same steps; a flat edge
@@ -69,6 +69,7 @@ pub(super) struct BandSample {
     pub v: f64,
     /// The ray's direction in the camera, `((u − cx)/fx, (v − cy)/fy, 1)`.
     pub dir: (f64, f64),
+    /// The nearest hit's depth along `dir` (its ray distance over `|dir|`).
     t: f64,
     triangle: u32,
 }
@@ -78,8 +79,12 @@ const NO_HIT: u32 = u32::MAX;
 
 impl BandSample {
     /// The nearest hit `(t, triangle)`.
+    #[inline]
     pub fn hit(&self) -> Option<(f64, u32)> {
-        (self.triangle != NO_HIT).then_some((self.t, self.triangle))
+        (self.triangle != NO_HIT).then(|| {
+            let (dx, dy) = self.dir;
+            (self.t * (dx * dx + dy * dy + 1.0).sqrt(), self.triangle)
+        })
     }
 }
 
@@ -160,14 +165,20 @@ impl<'a> Rasterizer<'a> {
                             (true, false) => (-pu, pv, -(du / dv), 1),
                         }
                     });
+                // Edge p → q: (qu − pu)(v − pv) − (qv − pv)(u − pu), expanded.
+                let edge_fns =
+                    [(p[0], p[1]), (p[1], p[2]), (p[2], p[0])].map(|((pu, pv), (qu, qv))| {
+                        let (du, dv) = (qu - pu, qv - pv);
+                        (-sgn * dv, sgn * du, sgn * (dv * pu - du * pv))
+                    });
                 Some(Projected {
                     id: i as u32,
                     bounds,
-                    p,
                     n,
                     d,
                     sgn,
                     edges,
+                    edge_fns,
                 })
             })
             .collect();
@@ -277,30 +288,31 @@ impl<'a> Rasterizer<'a> {
         }
         for &(ti, y, lo, hi) in &out.spans {
             let t = &self.tris[ti as usize];
-            let [(ax, ay), (bxp, byp), (cx, cy)] = t.p;
-            let sgn = t.sgn;
+            let [(a0, b0, c0), (a1, b1, c1), (a2, b2, c2)] = t.edge_fns;
             let (row_lo, _, row_start) = out.rows[y as usize - by];
             let first = row_start + (lo as usize - row_lo) * samples;
             let last = row_start + (hi as usize + 1 - row_lo) * samples;
+            let (n, d) = (t.n, t.d);
             for sample in &mut out.samples[first..last] {
                 let (u, v) = (sample.u, sample.v);
-                let e0 = sgn * ((bxp - ax) * (v - ay) - (byp - ay) * (u - ax));
-                let e1 = sgn * ((cx - bxp) * (v - byp) - (cy - byp) * (u - bxp));
-                let e2 = sgn * ((ax - cx) * (v - cy) - (ay - cy) * (u - cx));
+                let e0 = a0 * u + b0 * v + c0;
+                let e1 = a1 * u + b1 * v + c1;
+                let e2 = a2 * u + b2 * v + c2;
                 if e0 < 0.0 || e1 < 0.0 || e2 < 0.0 {
                     continue;
                 }
-                let dir = Vector3::new(sample.dir.0, sample.dir.1, 1.0);
-                let nd = t.n.dot(&dir);
+                let nd = n.x * sample.dir.0 + n.y * sample.dir.1 + n.z;
                 if nd >= 0.0 {
                     continue;
                 }
-                let dist = t.d / nd * dir.norm();
+                // The depth along the unnormalised direction (the ray distance over |dir|, the
+                // same factor for all of the sample's triangles).
+                let depth = d / nd;
                 let better = sample.triangle == NO_HIT
-                    || dist < sample.t
-                    || (dist == sample.t && t.id < sample.triangle);
+                    || depth < sample.t
+                    || (depth == sample.t && t.id < sample.triangle);
                 if better {
-                    sample.t = dist;
+                    sample.t = depth;
                     sample.triangle = t.id;
                 }
             }
