@@ -37,7 +37,9 @@ pub struct ShadowGrid {
     u: Vector3<f64>,
     v: Vector3<f64>,
     origin: (f64, f64),
-    cell: f64,
+    /// `1 / cell` (the cell's side, m): a point's cell from a product (a point that rounds into a neighbour lies
+    /// within rounding of their border, well within the slack every cell's list carries).
+    inv_cell: f64,
     nx: usize,
     ny: usize,
     /// Where each cell's blockers start in `blockers` (`nx·ny + 1` offsets).
@@ -308,7 +310,7 @@ impl ShadowGrid {
             u,
             v,
             origin,
-            cell,
+            inv_cell: 1.0 / cell,
             nx,
             ny,
             start,
@@ -327,8 +329,8 @@ impl ShadowGrid {
     /// `None` when `p` lies outside the grid.
     pub(super) fn query(&self, p: &Vector3<f64>) -> Option<CellQuery<'_>> {
         let (a, b, w) = (p.dot(&self.u), p.dot(&self.v), p.dot(&self.dir));
-        let fi = (a - self.origin.0) / self.cell;
-        let fj = (b - self.origin.1) / self.cell;
+        let fi = (a - self.origin.0) * self.inv_cell;
+        let fj = (b - self.origin.1) * self.inv_cell;
         if fi < 0.0 || fj < 0.0 {
             return None;
         }

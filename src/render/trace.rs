@@ -300,6 +300,8 @@ fn rooks(seed: u64, pixel: u64, n: u32, out: &mut [u32]) {
 /// Sub-pixel offset in [−½, ½)² of sample `s` of `n` (`m = round(√n)`); draws two numbers from
 /// `rng`.
 /// With `m² = n`, `cells[s]` is sample `s`'s cell `(s mod m, s div m)` of the `m × m` grid.
+/// `scale` is `1/m` (or `1/n` for rooks) when that is a power of two, so the product is the
+/// quotient exactly; otherwise the quotient is taken.
 #[inline]
 fn jitter(
     s: u32,
@@ -308,16 +310,18 @@ fn jitter(
     rng: &mut SampleRng,
     rooks: &[u32],
     cells: &[(f64, f64)],
+    scale: Option<f64>,
 ) -> (f64, f64) {
     let (a, b) = (rng.uniform(), rng.uniform());
-    if m * m == n {
+    let (x, y, k) = if m * m == n {
         let (i, j) = cells[s as usize];
-        ((i + a) / m as f64 - 0.5, (j + b) / m as f64 - 0.5)
+        (i + a, j + b, m)
     } else {
-        (
-            (s as f64 + a) / n as f64 - 0.5,
-            (rooks[s as usize] as f64 + b) / n as f64 - 0.5,
-        )
+        (s as f64 + a, rooks[s as usize] as f64 + b, n)
+    };
+    match scale {
+        Some(r) => (x * r - 0.5, y * r - 0.5),
+        None => (x / k as f64 - 0.5, y / k as f64 - 0.5),
     }
 }
 
@@ -330,6 +334,8 @@ pub(super) struct PixelSampler<'a> {
     /// `round(√n)`.
     m: u32,
     square: bool,
+    /// The jitter's divisor's reciprocal when the divisor is a power of two (see [`jitter`]).
+    scale: Option<f64>,
     rooks: Vec<u32>,
     /// Each sample's cell of the `m × m` grid (when `n` is a square).
     cells: Vec<(f64, f64)>,
@@ -350,6 +356,10 @@ impl<'a> PixelSampler<'a> {
             n,
             m,
             square: m * m == n,
+            scale: {
+                let k = if m * m == n { m } else { n };
+                k.is_power_of_two().then(|| 1.0 / k as f64)
+            },
             rooks: vec![0; n as usize],
             cells: (0..n).map(|s| ((s % m) as f64, (s / m) as f64)).collect(),
             seed_hash: SampleRng::seed_hash(sampling.seed),
@@ -375,7 +385,15 @@ impl<'a> PixelSampler<'a> {
     #[inline]
     pub(super) fn sample(&self, s: u32) -> (SampleRng, f64, f64) {
         let mut rng = SampleRng::from_hashes(self.seed_hash, self.pixel_hash, s as u64);
-        let (du, dv) = jitter(s, self.n, self.m, &mut rng, &self.rooks, &self.cells);
+        let (du, dv) = jitter(
+            s,
+            self.n,
+            self.m,
+            &mut rng,
+            &self.rooks,
+            &self.cells,
+            self.scale,
+        );
         (rng, self.xy.0 as f64 + du, self.xy.1 as f64 + dv)
     }
 }
