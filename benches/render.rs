@@ -12,6 +12,10 @@
 //!
 //! | VIS 1024², shadow rays | this bench | Cycles | Cycles / this |
 //! |---|---|---|---|
+//! | 1 spp, load 2.9–4.1, 9ddbb56, 3 runs | 28.8 / 47.9 / 49.1 ms | 391 ms | 13.6 / 8.2 / 8.0× |
+//! | 4 spp, load 2.9–4.1, 9ddbb56, 3 runs | 107 / 132 / 130 ms | 1470 ms | 13.8 / 11.2 / 11.3× |
+//! | 1 spp, same run, 1876a5a, between | 41.7 / 56.9 / 42.8 ms | 391 ms | 9.4 / 6.9 / 9.1× |
+//! | 4 spp, same run, 1876a5a, between | 131 / 131 / 115 ms | 1470 ms | 11.2 / 11.2 / 12.7× |
 //! | 1 spp, load ≈ 3.7, at 1876a5a | 42.1 ms | 460 ms | 10.9× |
 //! | 4 spp, load ≈ 3.7, at 1876a5a | 121 ms | 1345 ms | 11.1× |
 //! | 1 spp, load ≈ 3 | 42.8 ms | 374 ms | 8.7× |
@@ -21,6 +25,10 @@
 //! | 1 spp, load ≈ 4 | 54.1 ms | 476 ms | 8.8× |
 //! | 4 spp, load ≈ 4 | 135 ms | 1624 ms | 12.0× |
 //!
+//! At 9ddbb56 (edge functions as `a·u + b·v + c`, the depth test without a square root, exact
+//! products for divisions by powers of two; images bit-identical) a frame at 1 spp takes 315 M
+//! instructions against 326 M at 1876a5a (valgrind, single thread, −3.4 %); on the shared machine
+//! the wall times of the two commits overlap (the first runs above came at a moment of load ≈ 2.9).
 //! Earlier rows are of the commits before 1876a5a (within a millisecond or two of it). Before these
 //! changes (main at 1213ef2) the table read 34.0 / 116 ms against Cycles' 331 / 1236 ms at load ≈
 //! 2.5 (9.7× / 10.7×). Before and after timed in one run by a harness rendering the same frame (2
@@ -29,7 +37,8 @@
 //! at load ≈ 3: 66.1 → 43.3 ms and 189 → 135 ms; at load ≈ 4: 80.5 → 54.3 ms and 213 → 153 ms). The
 //! images are bit-identical to before. At these loads the other jobs hold about one core, so the
 //! wall time is close to the CPU time; the ratio moves with them (one run at load ≈ 4 gave 118 ms
-//! against Cycles' 1887 ms at 4 spp, 16×). The 20× goal is not met.
+//! against Cycles' 1887 ms at 4 spp, 16×). The 20× goal is not met (the best run, 13.8× at 4 spp,
+//! came at load ≈ 2.9).
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use vistir::render::cloudsat;

@@ -4,17 +4,16 @@
 //! [`trace`]), what each band sees ([`vis`], [`tir`]) and a scenario's frames ([`frame`]).
 //!
 //! **Speed** (`benches/render.rs`, VIS 1024² of `15m-range` frame 0, ≈ 229k target pixels, 2 shared
-//! cores): 42.1 ms a frame at 1 spp and 121 ms at 4 spp, 10.9× and 11.1× faster than Blender 3.4
-//! Cycles on the same job in the same run (load ≈ 3.7, where the other jobs hold about a core;
-//! 7–12× in other runs at loads 3–4; main at 1213ef2 took 75 / 180 ms in the same run, timed by a
-//! harness rendering the same frame). Per frame at 1 spp, measured as single-thread CPU time (38–40
-//! ms in all): rasterising ≈ 11.5 ms (the rows' spans, the samples' draws and the edge and depth
-//! tests about 1 : 1 : 2), the shadow queries ≈ 12 ms (Sun and Earth albedo; a point above its
-//! cell's highest blocker is lit without a test, most shadowed points are stopped by the thread's
-//! last blocker), the rest of the shading ≈ 10 ms (hit setup, the per-triangle light, GGX, the disc
-//! sample where a shadow ray is needed), the two shadow grids and the triangles' light ≈ 3 ms,
-//! projecting the mesh ≈ 1 ms, the images' memory ≈ 2 ms.
-
+//! cores): 28.8–49.1 ms a frame at 1 spp and 107–132 ms at 4 spp in three bench runs at loads
+//! 2.9–4.1, against Blender 3.4 Cycles' 391 ms and 1470 ms on the same job in the same run
+//! (8.0–13.6× and 11.2–13.8×; the previous commit 1876a5a, interleaved in that run, took 41.7–56.9
+//! and 115–131 ms). Per frame at 1 spp the work is 315 M instructions (valgrind, single thread;
+//! 326 M at 1876a5a), 38–40 ms of single-thread CPU: rasterising ≈ 10–11 ms (the rows' spans, the
+//! samples' draws and the edge and depth tests), the shadow queries ≈ 12 ms (Sun and Earth albedo;
+//! a point above its cell's highest blocker is lit without a test, most shadowed points are
+//! stopped by the thread's last blocker), the rest of the shading ≈ 10 ms (hit setup, the
+//! per-triangle light, GGX, the disc sample where a shadow ray is needed), the two shadow grids and
+//! the triangles' light ≈ 3 ms, projecting the mesh ≈ 1 ms, the images' memory ≈ 2 ms.
 pub mod bvh;
 pub mod cycles;
 pub mod earth;

@@ -5,8 +5,10 @@
 //! All camera rays start at one point, so "which triangle does this ray meet first" is a
 //! z-buffer over the sample positions: project each triangle once, test the samples inside its
 //! footprint with edge functions (in `f64`, on the sample's exact jittered position), and keep
-//! the smallest ray distance `t` (ties to the lower triangle index, so the result does not depend
-//! on the order of work). `t` is solved exactly on the triangle's plane along the sample's ray.
+//! the smallest depth (ties to the lower triangle index, so the result does not depend on the
+//! order of work). The depth is solved on the triangle's plane along the sample's
+//! unnormalised ray `(x, y, 1)` (one division, no square root per test); the nearest hit's
+//! distance is that depth times the ray's length, the same `t` as solving along the unit ray.
 //! The footprint is worked out row by row from the edges' slopes (the columns a sample within
 //! half a pixel of the row can reach, with [`SPAN_SLACK_PX`] to spare), so the edge tests only
 //! decide near the edges; and samples are drawn only for the columns some footprint reaches (a

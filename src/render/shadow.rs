@@ -37,8 +37,8 @@ pub struct ShadowGrid {
     u: Vector3<f64>,
     v: Vector3<f64>,
     origin: (f64, f64),
-    /// `1 / cell` (the cell's side, m): a point's cell from a product (a point that rounds into a neighbour lies
-    /// within rounding of their border, well within the slack every cell's list carries).
+    /// `1 / cell` (the cell's side, m): a point's cell from a product (a point that rounds into
+    /// a neighbour lies within rounding of their border, well within every list's slack).
     inv_cell: f64,
     nx: usize,
     ny: usize,
