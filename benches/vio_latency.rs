@@ -125,7 +125,7 @@ fn sequence(n_frames: usize) -> Sequence {
 
 impl Sequence {
     fn vio(&self) -> Vio {
-        Vio::new(self.params.clone(), self.intrinsics, self.initial.clone()).expect("vio")
+        Vio::new(self.params.clone(), self.intrinsics, self.initial).expect("vio")
     }
 
     fn push(&self, vio: &mut Vio, k: usize) -> usize {

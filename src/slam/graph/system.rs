@@ -195,6 +195,9 @@ impl StackedY {
     }
 }
 
+/// The damped reduced matrix, its right-hand side and the damped landmark blocks' inverses.
+type ReducedSystem = (Reduced, DVector<f64>, Vec<Matrix3<f64>>);
+
 /// Undamped `H` and `g` in the ordering's block structure.
 pub(crate) struct Assembly {
     hcc: Reduced,
@@ -381,11 +384,7 @@ impl Assembly {
     /// The damped reduced system: `S` (upper triangle), `−g_c + H_cl V⁻¹ g_l` and the damped
     /// landmark blocks' inverses `V⁻¹`; `Err(SingularSystem)` if a landmark block is not
     /// positive definite.
-    fn reduce(
-        &self,
-        ord: &Ordering,
-        lambda: f64,
-    ) -> Result<(Reduced, DVector<f64>, Vec<Matrix3<f64>>), GraphError> {
+    fn reduce(&self, ord: &Ordering, lambda: f64) -> Result<ReducedSystem, GraphError> {
         let n = ord.n_reduced;
         let mut rhs = -&self.gc;
         let mut vinv = Vec::with_capacity(self.hll.len());
