@@ -18,20 +18,29 @@
 //! instead of rendered: quicker under a profiler such as `valgrind --tool=callgrind
 //! --toggle-collect='vistir::slam::vio::Vio::push_frame*'`.
 //!
-//! Measured (load average ≈ 3 on the shared 2 cores; ~212 tracks carried into each frame):
+//! Measured 2026-12-14 on the 2-core machine with no other job (load ≈ 1.5), frames from
+//! `VISTIR_BENCH_IMAGES`; 192–238 tracks (median 214) carried into each timed frame, topped up
+//! to the 300-feature budget. Seven passes, then main at 1213ef2 (before this stop's backend
+//! work) interleaved with three of them:
 //!
-//! | | median | p90 | max |
+//! | | median of each pass | p90 | criterion mean |
 //! |---|---|---|---|
-//! | `push_frame`, frontend + backend, one pass | 51.9 ms | 67.5 ms | 68.8 ms |
-//! | frontend alone, one pass | 10.4 ms | 11.0 ms | 12.5 ms |
-//! | criterion `push_frame_1thread` (mean of samples) | 50.1 ms | | |
+//! | `push_frame`, frontend + backend | 23.4, 23.4, 24.0, 25.7, 28.9, 31.2, 32.0 ms | 37–55 ms | 27.3, 27.6, 30.4, 35.2 ms |
+//! | frontend alone | 7.8–12.1 ms | 8.3–13.7 ms | |
+//! | main at 1213ef2, `push_frame` | 49.2, 50.8 ms | 61–62 ms | |
 //!
-//! A second run (load ≈ 1.6) gave 53.6 / 69.2 / 93.9 ms, frontend 10.1 ms, criterion 50.0 ms.
+//! The spread between passes is the host's: the frontend alone, whose work is the same in
+//! every pass, moves by the same 50 %. Mean thread CPU time per frame over a pass: 28.2–36.4 ms.
+//! valgrind's instruction count over the 48 frames' `push_frame`s: 11.9 G against 20.9 G at
+//! 1213ef2 (−43 %): 2 LM steps per keyframe instead of up to 5 (Kimera's `numOptimize`), the
+//! linearisation into reused buffers, `H` assembled by slice loops with the dense prior's Gram
+//! matrix formed once, the Schur update one vectorisable pass per run of consecutive
+//! keyframes, landmarks eliminated block by block in the marginalisation with faer's
+//! eigensolver, and GFTT's selection scans under AVX2.
 //!
-//! Issue #6 asks ≤ 30 ms: not met. The backend (smoother update with its LM trials, each a
-//! Schur elimination of ~200 landmarks into the ~400-scalar window, plus the map's
-//! descriptors) is ~40 ms of it. Before this bench's first run the backend kept gtsam's landmark
-//! rule and its sparse solve: 1171 ms median per frame, frontend 16 ms.
+//! Issue #6 asks a median ≤ 30 ms: met in 5 of 7 passes, 31–32 ms in the other two. Before this
+//! bench's first run the backend kept gtsam's landmark rule and its sparse solve: 1171 ms median
+//! per frame, frontend 16 ms.
 
 use std::time::{Duration, Instant};
 
@@ -137,12 +146,23 @@ impl Sequence {
 }
 
 /// The calling thread's time on a CPU so far, ms (the first field of its schedstat): the
-/// latency without the time other jobs on the shared machine take the core away.
+/// latency without the time other jobs on the shared machine take the core away (they still
+/// share its caches).
 fn thread_cpu_ms() -> f64 {
     std::fs::read_to_string("/proc/thread-self/schedstat")
         .ok()
         .and_then(|s| s.split_whitespace().next()?.parse::<u64>().ok())
         .map_or(f64::NAN, |ns| ns as f64 * 1e-6)
+}
+
+/// The mean of per-frame thread CPU times: this machine's schedstat advances in 4 ms scheduler
+/// ticks, so single frames are too coarse for a distribution, but their mean over a pass is not.
+fn mean_cpu(name: &str, ms: &[f64]) {
+    println!(
+        "{name}, CPU time: mean {:.2} ms over {} frames",
+        ms.iter().sum::<f64>() / ms.len() as f64,
+        ms.len()
+    );
 }
 
 fn quantile(sorted: &[f64], q: f64) -> f64 {
@@ -225,9 +245,9 @@ fn vio_latency(c: &mut Criterion) {
             }
         }
         summary("push_frame (frontend + backend), 1 thread, wall", total);
-        summary("push_frame (frontend + backend), 1 thread, CPU", total_cpu);
+        mean_cpu("push_frame (frontend + backend), 1 thread", &total_cpu);
         summary("frontend alone, 1 thread, wall", front_ms);
-        summary("frontend alone, 1 thread, CPU", front_cpu);
+        mean_cpu("frontend alone, 1 thread", &front_cpu);
         tracks.sort_unstable();
         println!(
             "tracks carried into each timed frame: median {}, min {}, max {}",
