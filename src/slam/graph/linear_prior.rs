@@ -26,7 +26,7 @@ use serde_json::{Value as Json, json};
 
 use super::factors::{Factor, matrix_json, var_json};
 use super::noise::NoiseModel;
-use super::system::{Assembly, Ordering};
+use super::system::{Assembly, Ordering, shared_landmarks};
 use super::values::{RawKey, Values, Var, VarKind};
 use super::{FactorGraph, GraphError, linearize_factor};
 
@@ -186,18 +186,7 @@ pub fn marginalize(
     // information: they are marginalised first, one 3×3 block at a time (a Schur complement,
     // as the solver eliminates them), then the remaining keys densely. Marginals do not depend
     // on the order; only the rounding does.
-    let mut shared = std::collections::HashSet::new();
-    for f in &touching {
-        let lm: Vec<RawKey> = f
-            .keys()
-            .iter()
-            .copied()
-            .filter(|k| k.kind == VarKind::Landmark)
-            .collect();
-        if lm.len() > 1 {
-            shared.extend(lm);
-        }
-    }
+    let shared = shared_landmarks(touching.iter().map(|f| f.keys()));
     let (eliminated, dense): (Vec<RawKey>, Vec<RawKey>) = keys
         .iter()
         .partition(|k| k.kind == VarKind::Landmark && !shared.contains(*k));

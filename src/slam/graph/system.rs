@@ -19,6 +19,21 @@ use nalgebra::{DMatrix, DVector, Matrix3, Vector3};
 use super::values::{RawKey, Values, VarKind};
 use super::{GraphError, Linearized};
 
+/// The landmarks that a factor (given by its keys) shares with another landmark: their
+/// information is not block-diagonal, so they cannot be eliminated 3×3 block by block.
+pub(crate) fn shared_landmarks<'a>(
+    factor_keys: impl IntoIterator<Item = &'a [RawKey]>,
+) -> std::collections::HashSet<RawKey> {
+    let mut shared = std::collections::HashSet::new();
+    for keys in factor_keys {
+        let landmarks = || keys.iter().copied().filter(|k| k.kind == VarKind::Landmark);
+        if landmarks().nth(1).is_some() {
+            shared.extend(landmarks());
+        }
+    }
+    shared
+}
+
 /// Where each variable lives in the solve.
 #[derive(Clone, Copy, Debug)]
 enum Slot {
@@ -38,41 +53,11 @@ pub(crate) struct Ordering {
 
 impl Ordering {
     pub fn new(values: &Values, lins: &[Linearized], schur: bool) -> Self {
-        let mut shared: std::collections::HashSet<RawKey> = std::collections::HashSet::new();
-        for l in lins {
-            let lm: Vec<_> = l
-                .keys
-                .iter()
-                .filter(|k| k.kind == VarKind::Landmark)
-                .collect();
-            if lm.len() > 1 {
-                shared.extend(lm.into_iter().copied());
-            }
-        }
-        let mut slots = HashMap::new();
-        let (mut reduced, mut eliminated, mut n) = (Vec::new(), Vec::new(), 0);
-        for k in values.keys() {
-            if schur && k.kind == VarKind::Landmark && !shared.contains(&k) {
-                slots.insert(k, Slot::Eliminated(eliminated.len()));
-                eliminated.push(k);
-            } else {
-                slots.insert(
-                    k,
-                    Slot::Reduced {
-                        var: reduced.len(),
-                        offset: n,
-                    },
-                );
-                reduced.push((k, n));
-                n += k.kind.dim();
-            }
-        }
-        Self {
-            slots,
-            reduced,
-            eliminated,
-            n_reduced: n,
-        }
+        let shared = shared_landmarks(lins.iter().map(|l| l.keys.as_slice()));
+        let (eliminated, reduced): (Vec<RawKey>, Vec<RawKey>) = values
+            .keys()
+            .partition(|k| schur && k.kind == VarKind::Landmark && !shared.contains(k));
+        Self::split(&reduced, &eliminated)
     }
 
     /// `reduced` in this order, then `eliminated` (landmarks that no factor shares with
