@@ -197,7 +197,7 @@ pub fn marginalize(
         .iter()
         .map(|f| linearize_factor(*f, values))
         .collect::<Result<Vec<_>, _>>()?;
-    let (h, g) = Assembly::with_dense_limit(&ord, &lins, usize::MAX)?.marginal_system(&ord)?;
+    let (h, g) = Assembly::marginal(&ord, &lins)?;
     let ns = h.nrows() - nm;
     let hmm = h.view((0, 0), (nm, nm)).into_owned();
     let hsm = h.view((nm, 0), (ns, nm)).into_owned();

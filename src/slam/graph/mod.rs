@@ -99,7 +99,7 @@ pub(crate) struct Linearized {
     pub keys: Vec<RawKey>,
     pub blocks: Vec<DMatrix<f64>>,
     pub r: DVector<f64>,
-    /// `Σ_kᵀ Σ_k` of the blocks side by side when the factor provides it ([`Factor::gram`]):
+    /// `JᵀJ` of the blocks side by side (`J`) when the factor provides it ([`Factor::gram`]):
     /// the blocks are then its constant Jacobian, unwhitened and unweighted.
     pub gram: Option<std::sync::Arc<DMatrix<f64>>>,
 }
@@ -322,7 +322,6 @@ pub(crate) fn linearize_all(
     values: &Values,
     lins: &mut Vec<Linearized>,
 ) -> Result<(), GraphError> {
-    lins.truncate(graph.len());
     lins.resize_with(graph.len(), Linearized::empty);
     for (f, lin) in graph.factors().iter().zip(lins.iter_mut()) {
         linearize_into(f.as_ref(), values, lin)?;

@@ -439,39 +439,19 @@ impl Assembly {
         Ok((s, rhs, vinv))
     }
 
-    /// `H` and `g` with the eliminated landmarks marginalised out (`λ = 0`): the information
-    /// and information vector of the reduced variables, dense and symmetric, in the
-    /// ordering's order.
-    pub fn marginal_system(
-        &self,
+    /// `H` and `g` of `lins` with the ordering's eliminated landmarks marginalised out
+    /// (`λ = 0`): the information and information vector of the reduced variables, dense and
+    /// symmetric, in the ordering's order.
+    pub fn marginal(
         ord: &Ordering,
+        lins: &[Linearized],
     ) -> Result<(DMatrix<f64>, DVector<f64>), GraphError> {
         let n = ord.n_reduced;
-        let (s, rhs, _) = self.reduce(ord, 0.0)?;
-        let mut h = DMatrix::zeros(n, n);
-        match &s {
-            Reduced::Dense(m) => {
-                for j in 0..n {
-                    for i in 0..=j {
-                        h[(i, j)] = m[(i, j)];
-                        h[(j, i)] = m[(i, j)];
-                    }
-                }
-            }
-            Reduced::Blocks(blocks) => {
-                for (&(vi, vj), blk) in blocks {
-                    let (oi, oj) = (ord.reduced[vi].1, ord.reduced[vj].1);
-                    for c in 0..blk.ncols() {
-                        for r in 0..blk.nrows() {
-                            if vi != vj || r <= c {
-                                h[(oi + r, oj + c)] = blk[(r, c)];
-                                h[(oj + c, oi + r)] = blk[(r, c)];
-                            }
-                        }
-                    }
-                }
-            }
-        }
+        let (s, rhs, _) = Self::with_dense_limit(ord, lins, usize::MAX)?.reduce(ord, 0.0)?;
+        let Reduced::Dense(m) = &s else {
+            unreachable!("assembled dense at any size")
+        };
+        let h = DMatrix::from_fn(n, n, |i, j| m[(i.min(j), i.max(j))]);
         Ok((h, -rhs))
     }
 
