@@ -129,7 +129,8 @@ impl<'a> Rasterizer<'a> {
         let rt = rot.transpose();
         let cam: Vec<Vector3<f64>> = mesh
             .positions
-            .iter()
+            .par_iter()
+            .with_min_len(4096)
             .map(|p| rt * (Vector3::new(p[0] as f64, p[1] as f64, p[2] as f64) - eye))
             .collect();
         if cam.iter().any(|c| c.z < NEAR_M) {
@@ -138,7 +139,8 @@ impl<'a> Rasterizer<'a> {
         // Front-facing triangles with their pixel bounds and edge data.
         let tris: Vec<Projected> = mesh
             .triangles
-            .iter()
+            .par_iter()
+            .with_min_len(2048)
             .enumerate()
             .filter_map(|(i, t)| {
                 let [a, b, c] = t.v.map(|v| cam[v as usize]);
@@ -193,7 +195,13 @@ impl<'a> Rasterizer<'a> {
             if bx1 < x0 as f64 - 0.5 || bx0 > x1 as f64 - 0.5 {
                 continue;
             }
-            for (b, list) in band_tris.iter_mut().enumerate() {
+            // The bands the bounds reach, to within one each side; the test below decides (it
+            // holds on a run of bands, so nothing outside the range can pass it).
+            let band_of =
+                |y: f64| ((y - y0 as f64) / BAND_ROWS as f64).clamp(0.0, band_count as f64);
+            let first = (band_of(by0 + 0.5) as usize).saturating_sub(1);
+            let last = (band_of(by1t + 0.5) as usize + 1).min(band_count - 1);
+            for (b, list) in band_tris.iter_mut().enumerate().take(last + 1).skip(first) {
                 let by = y0 + b * BAND_ROWS;
                 let by1 = (by + BAND_ROWS).min(y1);
                 if by1t < by as f64 - 0.5 || by0 > by1 as f64 - 0.5 {

@@ -430,116 +430,166 @@ pub fn trace_with<F>(
 where
     F: Fn(&SurfaceHit, &mut SampleRng) -> f32 + Sync,
 {
-    let k = view.intrinsics;
-    let (w, h) = (k.width as usize, k.height as usize);
-    let n = sampling.samples_per_pixel.max(1);
-    let iso: Isometry3<f64> = view.target_from_cam.isometry();
-    let origin = iso.translation.vector;
-    let rot = iso.rotation.to_rotation_matrix().into_inner();
-    let rect = target_rect(scene, view);
-    let (x0, y0, x1, y1) = rect;
-    let mut radiance = GrayF32::new(w, h);
-    let mut coverage = GrayF32::new(w, h);
-    let raster = match visibility {
-        Visibility::Raster if x1 > x0 && y1 > y0 => {
-            super::raster::Rasterizer::new(scene, &k, &origin, &rot, rect, sampling)
-        }
-        _ => None,
-    };
-    // The radiance a sample carries back, given its hit and its ray's direction in the camera
-    // (`((u − cx)/fx, (v − cy)/fy)` of its position).
-    let sample_radiance = |hit: (f64, usize), (dx, dy): (f64, f64), rng: &mut SampleRng| {
-        let d = (rot * Vector3::new(dx, dy, 1.0)).normalize();
-        let (t, tri) = hit;
-        let tr = &scene.target.mesh.triangles[tri];
-        let surface = SurfaceHit {
-            triangle: tri,
-            material: tr.material as usize,
-            part: tr.part as usize,
-            point: origin + d * t,
-            normal: scene.normals[tri],
-            to_camera: -d,
+    FrameSetup::new(scene, view, sampling, visibility).trace(shade)
+}
+
+/// What a frame's camera rays need before any shading: the pixels that can see the target, the
+/// camera's pose and, for rasterised visibility, the projected triangles sorted into bands. It
+/// depends on the view alone, so a caller may build it while it builds its lights.
+pub struct FrameSetup<'a> {
+    scene: &'a Scene,
+    k: Intrinsics,
+    sampling: &'a Sampling,
+    origin: Vector3<f64>,
+    rot: nalgebra::Matrix3<f64>,
+    rect: (usize, usize, usize, usize),
+    raster: Option<super::raster::Rasterizer<'a>>,
+}
+
+impl<'a> FrameSetup<'a> {
+    pub fn new(
+        scene: &'a Scene,
+        view: &View,
+        sampling: &'a Sampling,
+        visibility: Visibility,
+    ) -> Self {
+        let k = view.intrinsics;
+        let iso: Isometry3<f64> = view.target_from_cam.isometry();
+        let origin = iso.translation.vector;
+        let rot = iso.rotation.to_rotation_matrix().into_inner();
+        let rect = target_rect(scene, view);
+        let (x0, y0, x1, y1) = rect;
+        let raster = match visibility {
+            Visibility::Raster if x1 > x0 && y1 > y0 => {
+                super::raster::Rasterizer::new(scene, &k, &origin, &rot, rect, sampling)
+            }
+            _ => None,
         };
-        shade(&surface, rng)
-    };
-    if let Some(raster) = raster {
-        // Each band is rasterised and shaded by one thread while its samples are in cache.
-        let chunk = super::raster::BAND_ROWS * w;
-        radiance.data_mut()[y0 * w..y1 * w]
-            .par_chunks_mut(chunk)
-            .zip(coverage.data_mut()[y0 * w..y1 * w].par_chunks_mut(chunk))
-            .enumerate()
-            .for_each_init(super::raster::Band::default, |band, (b, (rad, cov))| {
-                raster.band(b, band);
-                for yy in 0..raster.band_rows(b).len() {
-                    let (cols, samples) = band.row(yy);
-                    for (x, pixel) in cols.zip(samples.chunks_exact(n as usize)) {
+        Self {
+            scene,
+            k,
+            sampling,
+            origin,
+            rot,
+            rect,
+            raster,
+        }
+    }
+
+    /// Traces the frame with `shade(hit, rng)` giving the radiance a sample carries back.
+    pub fn trace<F>(self, shade: F) -> Traced
+    where
+        F: Fn(&SurfaceHit, &mut SampleRng) -> f32 + Sync,
+    {
+        let Self {
+            scene,
+            k,
+            sampling,
+            origin,
+            rot,
+            rect,
+            raster,
+        } = self;
+        let (w, h) = (k.width as usize, k.height as usize);
+        let n = sampling.samples_per_pixel.max(1);
+        let (x0, y0, x1, y1) = rect;
+        let mut radiance = GrayF32::new(w, h);
+        let mut coverage = GrayF32::new(w, h);
+        // The radiance a sample carries back, given its hit and its ray's direction in the camera
+        // (`((u − cx)/fx, (v − cy)/fy)` of its position).
+        let sample_radiance = |hit: (f64, usize), (dx, dy): (f64, f64), rng: &mut SampleRng| {
+            let d = (rot * Vector3::new(dx, dy, 1.0)).normalize();
+            let (t, tri) = hit;
+            let tr = &scene.target.mesh.triangles[tri];
+            let surface = SurfaceHit {
+                triangle: tri,
+                material: tr.material as usize,
+                part: tr.part as usize,
+                point: origin + d * t,
+                normal: scene.normals[tri],
+                to_camera: -d,
+            };
+            shade(&surface, rng)
+        };
+        if let Some(raster) = raster {
+            // Each band is rasterised and shaded by one thread while its samples are in cache.
+            let chunk = super::raster::BAND_ROWS * w;
+            radiance.data_mut()[y0 * w..y1 * w]
+                .par_chunks_mut(chunk)
+                .zip(coverage.data_mut()[y0 * w..y1 * w].par_chunks_mut(chunk))
+                .enumerate()
+                .for_each_init(super::raster::Band::default, |band, (b, (rad, cov))| {
+                    raster.band(b, band);
+                    for yy in 0..raster.band_rows(b).len() {
+                        let (cols, samples) = band.row(yy);
+                        for (x, pixel) in cols.zip(samples.chunks_exact(n as usize)) {
+                            let (mut sum, mut hits) = (0f64, 0u32);
+                            for sample in pixel {
+                                if let Some((t, tri)) = sample.hit() {
+                                    let mut rng = sample.rng;
+                                    sum += sample_radiance((t, tri as usize), sample.dir, &mut rng)
+                                        as f64;
+                                    hits += 1;
+                                }
+                            }
+                            rad[yy * w + x] = (sum / n as f64) as f32;
+                            cov[yy * w + x] = hits as f32 / n as f32;
+                        }
+                    }
+                });
+            return Traced { radiance, coverage };
+        }
+        let tiles: Vec<(usize, usize)> = (y0..y1)
+            .step_by(TILE)
+            .flat_map(|ty| (x0..x1).step_by(TILE).map(move |tx| (tx, ty)))
+            .collect();
+        let traced: Vec<(usize, usize, Vec<f32>, Vec<f32>)> = tiles
+            .par_iter()
+            .map(|&(tx, ty)| {
+                let (tw, th) = ((x1 - tx).min(TILE), (y1 - ty).min(TILE));
+                let mut rad = vec![0f32; tw * th];
+                let mut cov = vec![0f32; tw * th];
+                let mut sampler = PixelSampler::new(sampling, w);
+                for yy in 0..th {
+                    for xx in 0..tw {
+                        let (x, y) = (tx + xx, ty + yy);
+                        sampler.pixel(x, y);
                         let (mut sum, mut hits) = (0f64, 0u32);
-                        for sample in pixel {
-                            if let Some((t, tri)) = sample.hit() {
-                                let mut rng = sample.rng;
-                                sum +=
-                                    sample_radiance((t, tri as usize), sample.dir, &mut rng) as f64;
+                        for s in 0..n {
+                            let (mut rng, u, v) = sampler.sample(s);
+                            let d_cam = Vector3::new((u - k.cx) / k.fx, (v - k.cy) / k.fy, 1.0);
+                            let d = (rot * d_cam).normalize();
+                            let hit = scene
+                                .bvh
+                                .closest(&Ray {
+                                    origin: [origin.x as f32, origin.y as f32, origin.z as f32],
+                                    dir: [d.x as f32, d.y as f32, d.z as f32],
+                                    t_min: 0.0,
+                                    t_max: f32::INFINITY,
+                                })
+                                .map(|h| (h.t as f64, h.triangle as usize));
+                            if let Some(hit) = hit {
+                                sum += sample_radiance(hit, (d_cam.x, d_cam.y), &mut rng) as f64;
                                 hits += 1;
                             }
                         }
-                        rad[yy * w + x] = (sum / n as f64) as f32;
-                        cov[yy * w + x] = hits as f32 / n as f32;
+                        rad[yy * tw + xx] = (sum / n as f64) as f32;
+                        cov[yy * tw + xx] = hits as f32 / n as f32;
                     }
                 }
-            });
-        return Traced { radiance, coverage };
-    }
-    let tiles: Vec<(usize, usize)> = (y0..y1)
-        .step_by(TILE)
-        .flat_map(|ty| (x0..x1).step_by(TILE).map(move |tx| (tx, ty)))
-        .collect();
-    let traced: Vec<(usize, usize, Vec<f32>, Vec<f32>)> = tiles
-        .par_iter()
-        .map(|&(tx, ty)| {
-            let (tw, th) = ((x1 - tx).min(TILE), (y1 - ty).min(TILE));
-            let mut rad = vec![0f32; tw * th];
-            let mut cov = vec![0f32; tw * th];
-            let mut sampler = PixelSampler::new(sampling, w);
-            for yy in 0..th {
-                for xx in 0..tw {
-                    let (x, y) = (tx + xx, ty + yy);
-                    sampler.pixel(x, y);
-                    let (mut sum, mut hits) = (0f64, 0u32);
-                    for s in 0..n {
-                        let (mut rng, u, v) = sampler.sample(s);
-                        let d_cam = Vector3::new((u - k.cx) / k.fx, (v - k.cy) / k.fy, 1.0);
-                        let d = (rot * d_cam).normalize();
-                        let hit = scene
-                            .bvh
-                            .closest(&Ray {
-                                origin: [origin.x as f32, origin.y as f32, origin.z as f32],
-                                dir: [d.x as f32, d.y as f32, d.z as f32],
-                                t_min: 0.0,
-                                t_max: f32::INFINITY,
-                            })
-                            .map(|h| (h.t as f64, h.triangle as usize));
-                        if let Some(hit) = hit {
-                            sum += sample_radiance(hit, (d_cam.x, d_cam.y), &mut rng) as f64;
-                            hits += 1;
-                        }
-                    }
-                    rad[yy * tw + xx] = (sum / n as f64) as f32;
-                    cov[yy * tw + xx] = hits as f32 / n as f32;
-                }
+                (tx, ty, rad, cov)
+            })
+            .collect();
+        for (tx, ty, rad, cov) in traced {
+            let tw = (x1 - tx).min(TILE);
+            for (yy, (rrow, crow)) in rad.chunks(tw).zip(cov.chunks(tw)).enumerate() {
+                let start = (ty + yy) * w + tx;
+                radiance.data_mut()[start..start + tw].copy_from_slice(rrow);
+                coverage.data_mut()[start..start + tw].copy_from_slice(crow);
             }
-            (tx, ty, rad, cov)
-        })
-        .collect();
-    for (tx, ty, rad, cov) in traced {
-        let tw = (x1 - tx).min(TILE);
-        for (yy, (rrow, crow)) in rad.chunks(tw).zip(cov.chunks(tw)).enumerate() {
-            let start = (ty + yy) * w + tx;
-            radiance.data_mut()[start..start + tw].copy_from_slice(rrow);
-            coverage.data_mut()[start..start + tw].copy_from_slice(crow);
         }
+        Traced { radiance, coverage }
     }
-    Traced { radiance, coverage }
 }
 
 impl View {

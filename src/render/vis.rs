@@ -25,7 +25,7 @@ use std::sync::Arc;
 use super::earth::EarthIrradianceMap;
 use super::mesh::VisOptics;
 use super::shadow::ShadowGrid;
-use super::trace::{SampleRng, Sampling, Scene, SurfaceHit, Traced, View, trace};
+use super::trace::{FrameSetup, SampleRng, Sampling, Scene, SurfaceHit, Traced, View, Visibility};
 
 /// The Sun's angular radius seen from 1 au, rad (0.2666°).
 pub const SUN_ANGULAR_RADIUS_RAD: f64 = 4.653e-3;
@@ -301,8 +301,10 @@ pub fn radiance(
 
 /// Renders the VIS radiance image of `view`.
 pub fn render_vis(scene: &Scene, view: &View, light: &VisLight, sampling: &Sampling) -> Traced {
-    let shadows = VisShadows::new(scene, light);
-    trace(scene, view, sampling, |hit, rng| {
-        radiance(scene, light, &shadows, hit, rng)
-    })
+    // The lights' set-up and the camera's (projection, bands) are independent: build them at once.
+    let (shadows, setup) = rayon::join(
+        || VisShadows::new(scene, light),
+        || FrameSetup::new(scene, view, sampling, Visibility::Raster),
+    );
+    setup.trace(|hit, rng| radiance(scene, light, &shadows, hit, rng))
 }
