@@ -331,10 +331,12 @@ impl ShadowGrid {
         let (a, b, w) = (p.dot(&self.u), p.dot(&self.v), p.dot(&self.dir));
         let fi = (a - self.origin.0) * self.inv_cell;
         let fj = (b - self.origin.1) * self.inv_cell;
-        if fi < 0.0 || fj < 0.0 {
+        // Through `i64` (one instruction, where the saturating conversion to `usize` is a
+        // branchy sequence): `fi` and `fj` are then ≥ 0 and far below 2⁶³.
+        if !(fi >= 0.0 && fj >= 0.0 && fi < 1e18 && fj < 1e18) {
             return None;
         }
-        let (i, j) = (fi as usize, fj as usize);
+        let (i, j) = (fi as i64 as usize, fj as i64 as usize);
         if i >= self.nx || j >= self.ny {
             return None;
         }
