@@ -181,16 +181,27 @@ impl Cone {
         }
     }
 
-    /// A direction within the cone, uniform in solid angle.
+    /// A direction within the cone, uniform in solid angle: a point `(x, y)` uniform in the
+    /// unit disc (by rejection from the square, 8/π ≈ 2.5 numbers of the stream on average)
+    /// gives both the azimuth, `(x, y)/r`, and the cosine, `1 − r²·(1 − cos_max)` (uniform in
+    /// `[cos_max, 1]` since `r²` is uniform in `[0, 1]`), without a sine or cosine.
     fn sample(&self, rng: &mut SampleRng) -> Vector3<f64> {
         if self.radius <= 0.0 {
             return self.axis;
         }
-        let cos = 1.0 - rng.uniform() * (1.0 - self.cos_max);
-        let sin = (1.0 - cos * cos).max(0.0).sqrt();
-        let phi = std::f64::consts::TAU * rng.uniform();
+        let (x, y, r2) = loop {
+            let (x, y) = (2.0 * rng.uniform() - 1.0, 2.0 * rng.uniform() - 1.0);
+            let r2 = x * x + y * y;
+            if r2 <= 1.0 && r2 > 0.0 {
+                break (x, y, r2);
+            }
+        };
+        let one_minus_cos = r2 * (1.0 - self.cos_max);
+        let cos = 1.0 - one_minus_cos;
+        // sin² = (1 − cos)(1 + cos), over r for the unit azimuth.
+        let sin_over_r = (one_minus_cos * (2.0 - one_minus_cos) / r2).sqrt();
         let (u, w) = self.frame;
-        cos * self.axis + sin * (phi.cos() * u + phi.sin() * w)
+        cos * self.axis + sin_over_r * (x * u + y * w)
     }
 }
 
@@ -307,4 +318,45 @@ pub fn render_vis(scene: &Scene, view: &View, light: &VisLight, sampling: &Sampl
         || FrameSetup::new(scene, view, sampling, Visibility::Raster),
     );
     setup.trace(|hit, rng| radiance(scene, light, &shadows, hit, rng))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The Sun's cone is sampled uniformly in solid angle: every direction is unit and within
+    /// the cone; `1 − cos` (uniform in `[0, 1 − cos_max]`) has the right mean and quartiles; the
+    /// azimuth is uniform (each quadrant a quarter, no mean drift). 200,000 draws; the bounds are
+    /// about five standard errors.
+    #[test]
+    fn cone_samples_are_uniform_in_solid_angle() {
+        let axis = Vector3::new(0.3, -0.5, 0.8).normalize();
+        let cone = Cone::new(&axis, 0.05);
+        let (u, w) = cone.frame;
+        let n = 200_000;
+        let (mut sum, mut below_quartile, mut quadrants) = (0.0, 0usize, [0usize; 4]);
+        let mut drift = Vector3::zeros();
+        let span = 1.0 - cone.cos_max;
+        for i in 0..n {
+            let mut rng = SampleRng::new(7, i, 0);
+            let d = cone.sample(&mut rng);
+            assert!((d.norm() - 1.0).abs() < 1e-12, "not unit: {}", d.norm());
+            let x = (1.0 - d.dot(&axis)) / span;
+            assert!((-1e-9..=1.0 + 1e-9).contains(&x), "outside the cone: {x}");
+            sum += x;
+            below_quartile += (x < 0.25) as usize;
+            let (a, b) = (d.dot(&u), d.dot(&w));
+            quadrants[(a >= 0.0) as usize * 2 + (b >= 0.0) as usize] += 1;
+            drift += d - axis * d.dot(&axis);
+        }
+        let n = n as f64;
+        // Uniform on [0, 1]: mean ½ (σ/√n = 6.5e-4), P(x < ¼) = ¼ (σ/√n ≈ 9.7e-4).
+        assert!((sum / n - 0.5).abs() < 3.5e-3, "mean of (1 − cos)/span {}", sum / n);
+        assert!((below_quartile as f64 / n - 0.25).abs() < 5e-3);
+        for q in quadrants {
+            assert!((q as f64 / n - 0.25).abs() < 5e-3, "quadrants {quadrants:?}");
+        }
+        // The mean sideways component is zero (σ ≈ 0.05·0.5/√n ≈ 8e-5 per axis).
+        assert!(drift.norm() / n < 4e-4, "azimuth drift {}", drift.norm() / n);
+    }
 }
