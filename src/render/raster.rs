@@ -243,31 +243,38 @@ impl<'a> Rasterizer<'a> {
             let t = &self.tris[ti as usize];
             // Jitter reaches half a pixel beyond a pixel's centre.
             let (bx0, by0, bx1, by1t) = t.bounds;
-            let ya = (floor(by0 - 0.5).max(by as f64)) as usize;
-            let yb = ((-floor(-(by1t + 0.5))).min((by1 - 1) as f64)) as usize;
+            // (Clamped to the band, so ≥ 0: through `i64`, one instruction.)
+            let ya = (floor(by0 - 0.5).max(by as f64)) as i64 as usize;
+            let yb = ((-floor(-(by1t + 0.5))).min((by1 - 1) as f64)) as i64 as usize;
             let xa = floor(bx0 - 0.5).max(x0 as f64);
             let xb = (-floor(-(bx1 + 0.5))).min((x1 - 1) as f64);
             if t.sgn == 0.0 {
                 continue;
             }
+            // A footprint a few columns wide has little to leave out.
+            let bounded = xb - xa >= NARROW_MIN_COLUMNS;
+            // Each edge's `u` at the top of the row (the bottom of the previous one).
+            let v_top = ya as f64 - 0.5;
+            let mut at_top = t.edges.map(|(pu, pv, slope, _)| pu + slope * (v_top - pv));
             for y in ya..=yb {
                 // The columns whose samples (within half a pixel of the centre) can pass all
                 // three edge tests on this row: a superset, the tests decide.
-                let (v0, v1) = (y as f64 - 0.5, y as f64 + 0.5);
+                let v1 = y as f64 + 0.5;
                 // `hi` and `−lo`.
                 let mut bound = [xb, -xa];
-                // A footprint a few columns wide has little to leave out.
-                if xb - xa >= NARROW_MIN_COLUMNS {
-                    for &(pu, pv, slope, k) in &t.edges {
-                        let (e0, e1) = (pu + slope * (v0 - pv), pu + slope * (v1 - pv));
-                        bound[k] = bound[k].min(floor(e0.max(e1) + 0.5 + SPAN_SLACK_PX));
+                if bounded {
+                    for (&(pu, pv, slope, k), top) in t.edges.iter().zip(&mut at_top) {
+                        let e1 = pu + slope * (v1 - pv);
+                        bound[k] = bound[k].min(floor(top.max(e1) + 0.5 + SPAN_SLACK_PX));
+                        *top = e1;
                     }
                 }
                 let (lo, hi) = (-bound[1], bound[0]);
                 if hi < lo {
                     continue;
                 }
-                let (lo, hi) = (lo as usize, hi as usize);
+                // Within the rectangle's columns, so ≥ 0.
+                let (lo, hi) = (lo as i64 as usize, hi as i64 as usize);
                 out.spans.push((ti, y as u32, lo as u32, hi as u32));
                 let row = &mut out.rows[y - by];
                 row.0 = row.0.min(lo);
