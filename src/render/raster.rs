@@ -256,7 +256,7 @@ impl<'a> Rasterizer<'a> {
             // Each edge's `u` at the top of the row (the bottom of the previous one).
             let v_top = ya as f64 - 0.5;
             let mut at_top = t.edges.map(|(pu, pv, slope, _)| pu + slope * (v_top - pv));
-            for y in ya..=yb {
+            for y in ya..yb + 1 {
                 // The columns whose samples (within half a pixel of the centre) can pass all
                 // three edge tests on this row: a superset, the tests decide.
                 let v1 = y as f64 + 0.5;
@@ -265,7 +265,7 @@ impl<'a> Rasterizer<'a> {
                 if bounded {
                     for (&(pu, pv, slope, k), top) in t.edges.iter().zip(&mut at_top) {
                         let e1 = pu + slope * (v1 - pv);
-                        bound[k] = bound[k].min(floor(top.max(e1) + 0.5 + SPAN_SLACK_PX));
+                        bound[k] = min(bound[k], floor(max(*top, e1) + 0.5 + SPAN_SLACK_PX));
                         *top = e1;
                     }
                 }
@@ -335,6 +335,19 @@ impl<'a> Rasterizer<'a> {
             }
         }
     }
+}
+
+/// The smaller of two numbers that are never NaN here (`f64::min` also handles NaN, which
+/// costs instructions in the inner loops).
+#[inline]
+fn min(a: f64, b: f64) -> f64 {
+    if b < a { b } else { a }
+}
+
+/// The larger of two numbers that are never NaN here.
+#[inline]
+fn max(a: f64, b: f64) -> f64 {
+    if b > a { b } else { a }
 }
 
 /// `x.floor()` for the pixel coordinates here (|x| < 2⁶²), without a library call.

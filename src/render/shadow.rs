@@ -256,7 +256,7 @@ impl ShadowGrid {
         let mut steps = vec![0i32; nx * ny + 1];
         for (_, f) in &footprints {
             run_start.push(runs.len());
-            for j in f.j0..=f.j1 {
+            for j in f.j0..f.j1 + 1 {
                 if let Some((i0, i1)) = f.row(j, origin, cell, drift) {
                     runs.push((j as u32, i0 as u32, i1 as u32));
                     steps[j * nx + i0] += 1;
@@ -279,7 +279,7 @@ impl ShadowGrid {
         for (k, (id, f)) in footprints.iter().enumerate() {
             for &(j, i0, i1) in &runs[run_start[k]..run_start[k + 1]] {
                 let j = j as usize;
-                for i in i0 as usize..=i1 as usize {
+                for i in i0 as usize..i1 as usize + 1 {
                     let c = j * nx + i;
                     // The plane's maximum over the cell widened by `drift` (where a ray from
                     // the cell may go) is at one of its corners (and never above the triangle's highest corner),
