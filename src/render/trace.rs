@@ -128,6 +128,8 @@ impl Scene {
 }
 
 thread_local! {
+    /// Per thread, the buffers of the band it rasterises and shades.
+    static BAND: std::cell::RefCell<super::raster::Band> = std::cell::RefCell::default();
     /// Per thread, for the last two shadow grids asked: the triangle that stopped their last
     /// shadowed ray (tried first on the next; see [`super::shadow::CellQuery::occluded`]).
     static LAST_BLOCKER: [std::cell::Cell<(usize, u32)>; 2] =
@@ -493,8 +495,8 @@ impl<'a> FrameSetup<'a> {
         let (w, h) = (k.width as usize, k.height as usize);
         let n = sampling.samples_per_pixel.max(1);
         let (x0, y0, x1, y1) = rect;
-        let mut radiance = GrayF32::new(w, h);
-        let mut coverage = GrayF32::new(w, h);
+        let (mut radiance, mut coverage) =
+            rayon::join(|| zeroed_image(w, h), || zeroed_image(w, h));
         // The radiance a sample carries back, given its hit and its ray's direction in the camera
         // (`((u − cx)/fx, (v − cy)/fy)` of its position).
         let sample_radiance = |hit: (f64, usize), (dx, dy): (f64, f64), rng: &mut SampleRng| {
@@ -518,24 +520,33 @@ impl<'a> FrameSetup<'a> {
                 .par_chunks_mut(chunk)
                 .zip(coverage.data_mut()[y0 * w..y1 * w].par_chunks_mut(chunk))
                 .enumerate()
-                .for_each_init(super::raster::Band::default, |band, (b, (rad, cov))| {
-                    raster.band(b, band);
-                    for yy in 0..raster.band_rows(b).len() {
-                        let (cols, samples) = band.row(yy);
-                        for (x, pixel) in cols.zip(samples.chunks_exact(n as usize)) {
-                            let (mut sum, mut hits) = (0f64, 0u32);
-                            for sample in pixel {
-                                if let Some((t, tri)) = sample.hit() {
-                                    let mut rng = sample.rng;
-                                    sum += sample_radiance((t, tri as usize), sample.dir, &mut rng)
-                                        as f64;
-                                    hits += 1;
+                .for_each(|(b, (rad, cov))| {
+                    // The thread's band buffers, kept from band to band and frame to frame (a
+                    // band's samples are ≈ 0.6 MB at 1 spp: fresh each time, they cost page
+                    // faults). Shading does not reach back into the pool, so the borrow is never
+                    // taken twice on one thread.
+                    BAND.with_borrow_mut(|band| {
+                        raster.band(b, band);
+                        for yy in 0..raster.band_rows(b).len() {
+                            let (cols, samples) = band.row(yy);
+                            for (x, pixel) in cols.zip(samples.chunks_exact(n as usize)) {
+                                let (mut sum, mut hits) = (0f64, 0u32);
+                                for sample in pixel {
+                                    if let Some((t, tri)) = sample.hit() {
+                                        let mut rng = sample.rng;
+                                        sum += sample_radiance(
+                                            (t, tri as usize),
+                                            sample.dir,
+                                            &mut rng,
+                                        ) as f64;
+                                        hits += 1;
+                                    }
                                 }
+                                rad[yy * w + x] = (sum / n as f64) as f32;
+                                cov[yy * w + x] = hits as f32 / n as f32;
                             }
-                            rad[yy * w + x] = (sum / n as f64) as f32;
-                            cov[yy * w + x] = hits as f32 / n as f32;
                         }
-                    }
+                    })
                 });
             return Traced { radiance, coverage };
         }
@@ -590,6 +601,26 @@ impl<'a> FrameSetup<'a> {
         }
         Traced { radiance, coverage }
     }
+}
+
+/// A `w × h` image of zeros, written by the pool's threads in parallel chunks. A frame's two
+/// 4-MiB images otherwise come from `calloc`, which clears fresh pages with one thread's
+/// `memset`: the page faults and the clearing took ≈ 8 % of a 1-spp VIS frame's CPU time, all
+/// of it on one thread (`perf`, 2 threads).
+fn zeroed_image(w: usize, h: usize) -> GrayF32 {
+    const CHUNK: usize = 1 << 16;
+    let len = w * h;
+    let mut data: Vec<f32> = Vec::with_capacity(len);
+    data.spare_capacity_mut()[..len]
+        .par_chunks_mut(CHUNK)
+        .for_each(|chunk| {
+            for x in chunk {
+                x.write(0.0);
+            }
+        });
+    // SAFETY: the first `len` elements were all written just above.
+    unsafe { data.set_len(len) };
+    GrayF32::from_vec(w, h, data, "traced image").expect("w × h samples")
 }
 
 impl View {

@@ -351,12 +351,23 @@ mod tests {
         }
         let n = n as f64;
         // Uniform on [0, 1]: mean ½ (σ/√n = 6.5e-4), P(x < ¼) = ¼ (σ/√n ≈ 9.7e-4).
-        assert!((sum / n - 0.5).abs() < 3.5e-3, "mean of (1 − cos)/span {}", sum / n);
+        assert!(
+            (sum / n - 0.5).abs() < 3.5e-3,
+            "mean of (1 − cos)/span {}",
+            sum / n
+        );
         assert!((below_quartile as f64 / n - 0.25).abs() < 5e-3);
         for q in quadrants {
-            assert!((q as f64 / n - 0.25).abs() < 5e-3, "quadrants {quadrants:?}");
+            assert!(
+                (q as f64 / n - 0.25).abs() < 5e-3,
+                "quadrants {quadrants:?}"
+            );
         }
         // The mean sideways component is zero (σ ≈ 0.05·0.5/√n ≈ 8e-5 per axis).
-        assert!(drift.norm() / n < 4e-4, "azimuth drift {}", drift.norm() / n);
+        assert!(
+            drift.norm() / n < 4e-4,
+            "azimuth drift {}",
+            drift.norm() / n
+        );
     }
 }
