@@ -41,6 +41,11 @@
 //! came at load ≈ 2.9).
 
 use criterion::{Criterion, criterion_group, criterion_main};
+
+/// The allocator the `vistir` binary uses (see `src/main.rs`), so that the bench times what the
+/// command line runs.
+#[global_allocator]
+static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
 use vistir::render::cloudsat;
 use vistir::render::cycles::{CyclesJob, cycles_job};
 use vistir::render::frame::{camera_views, earth_light, vis_light};

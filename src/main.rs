@@ -14,6 +14,12 @@ use vistir::io::{StagedDir, csv, tum};
 use vistir::report::plots::{Line3, SecondaryAxis, Series, plot_series, plot_trajectory_3d};
 use vistir::scenario::{BUILTIN, DEFAULT_SCENARIO, Scenario, TruthSeries, generate_truth};
 
+/// mimalloc keeps freed memory for reuse: with the system allocator each rendered frame's
+/// buffers (images, shadow grids, projected triangles; ≈ 20 MB) came back as fresh pages, and the
+/// page faults took ≈ 12 % of a VIS frame's CPU time (`perf`, `benches/render.rs`).
+#[global_allocator]
+static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 mod cli_eval;
 mod cli_features;
 mod cli_image;
