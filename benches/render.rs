@@ -7,38 +7,26 @@
 //! job (same mesh, camera, Sun, resolution and samples, direct light only) and writes the ratio.
 //! The goal: ≥ 10 VIS frames/s at 1 spp, and ≥ 20× Cycles.
 //!
-//! Measured 2026-12-13 on the 2-core machine shared with other jobs, Cycles 3.4.1 on the same
-//! jobs right after the bench, in one run (medians; Cycles' three renders each):
+//! Measured 2026-12-14 on the 2-core machine (no other job; load 1.0–1.9), Cycles 3.4.1 on the
+//! same jobs right after each bench pass, three passes. Times are criterion's means; Cycles' are
+//! medians of its three renders. "Before" is 063b150, benched from its own worktree in each pass.
 //!
-//! | VIS 1024², shadow rays | this bench | Cycles | Cycles / this |
-//! |---|---|---|---|
-//! | 1 spp, load 2.9–4.1, 9ddbb56, 3 runs | 28.8 / 47.9 / 49.1 ms | 391 ms | 13.6 / 8.2 / 8.0× |
-//! | 4 spp, load 2.9–4.1, 9ddbb56, 3 runs | 107 / 132 / 130 ms | 1470 ms | 13.8 / 11.2 / 11.3× |
-//! | 1 spp, same run, 1876a5a, between | 41.7 / 56.9 / 42.8 ms | 391 ms | 9.4 / 6.9 / 9.1× |
-//! | 4 spp, same run, 1876a5a, between | 131 / 131 / 115 ms | 1470 ms | 11.2 / 11.2 / 12.7× |
-//! | 1 spp, load ≈ 3.7, at 1876a5a | 42.1 ms | 460 ms | 10.9× |
-//! | 4 spp, load ≈ 3.7, at 1876a5a | 121 ms | 1345 ms | 11.1× |
-//! | 1 spp, load ≈ 3 | 42.8 ms | 374 ms | 8.7× |
-//! | 4 spp, load ≈ 3 | 124 ms | 1316 ms | 10.6× |
-//! | 1 spp, load ≈ 3.7 | 48.1 ms | 351 ms | 7.3× |
-//! | 4 spp, load ≈ 3.7 | 135 ms | 1539 ms | 11.4× |
-//! | 1 spp, load ≈ 4 | 54.1 ms | 476 ms | 8.8× |
-//! | 4 spp, load ≈ 4 | 135 ms | 1624 ms | 12.0× |
+//! | VIS 1024², shadow rays | before | this bench | Cycles | Cycles / this |
+//! |---|---|---|---|---|
+//! | 1 spp | 27.0 / 29.6 / 24.3 ms | 23.5 / 24.2 / 22.7 ms | 237 / 278 / 217 ms | 10.1 / 11.5 / 9.6× |
+//! | 4 spp | 65.3 / 68.8 / 67.1 ms | 59.0 / 57.9 / 54.8 ms | 859 / 883 / 808 ms | 14.6 / 15.3 / 14.7× |
 //!
-//! At 9ddbb56 (edge functions as `a·u + b·v + c`, the depth test without a square root, exact
-//! products for divisions by powers of two; images bit-identical) a frame at 1 spp takes 315 M
-//! instructions against 326 M at 1876a5a (valgrind, single thread, −3.4 %); on the shared machine
-//! the wall times of the two commits overlap (the first runs above came at a moment of load ≈ 2.9).
-//! Earlier rows are of the commits before 1876a5a (within a millisecond or two of it). Before these
-//! changes (main at 1213ef2) the table read 34.0 / 116 ms against Cycles' 331 / 1236 ms at load ≈
-//! 2.5 (9.7× / 10.7×). Before and after timed in one run by a harness rendering the same frame (2
-//! threads, mean wall of 3 × 20 frames at 1 spp, 3 × 6 at 4 spp), with 1876a5a at load ≈ 3.7: 1 spp
-//! 75.4 → 42.9 ms, 4 spp 180 → 110 ms; single-thread CPU at 1 spp 58.7 → 37.7 ms (earlier commits
-//! at load ≈ 3: 66.1 → 43.3 ms and 189 → 135 ms; at load ≈ 4: 80.5 → 54.3 ms and 213 → 153 ms). The
-//! images are bit-identical to before. At these loads the other jobs hold about one core, so the
-//! wall time is close to the CPU time; the ratio moves with them (one run at load ≈ 4 gave 118 ms
-//! against Cycles' 1887 ms at 4 spp, 16×). The 20× goal is not met (the best run, 13.8× at 4 spp,
-//! came at load ≈ 2.9).
+//! The ≥ 10 frames/s goal holds (≈ 42 frames/s at 1 spp); the ≥ 20× goal does not. What changed
+//! since 063b150: the camera's set-up runs while the shadow grids are built; the Sun's disc is
+//! sampled without trigonometry (a different realisation of the penumbra noise; every other step
+//! is bit-identical); tighter inner loops in the rasteriser and the grid; and the memory: each
+//! frame's ≈ 20 MB of buffers came back from glibc as fresh pages, and their page faults were
+//! 12.5 % of the frame's CPU samples (`perf`), now 3.3 % with the images zeroed in parallel,
+//! band buffers kept per thread and mimalloc (the allocator of the `vistir` binary, used here
+//! too). User-space work at 1 spp: 321 M → 297.5 M instructions (valgrind, one thread).
+//! The wall times move by ±20 % with the host from one minute to the next (Cycles more so:
+//! 205–283 ms at 1 spp over the day), so compare within a pass. Earlier figures (2026-12-13,
+//! loaded machine): 28.8–49.1 ms and 107–132 ms against Cycles' 391 and 1470 ms.
 
 use criterion::{Criterion, criterion_group, criterion_main};
 
