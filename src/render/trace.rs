@@ -403,7 +403,9 @@ impl<'a> PixelSampler<'a> {
 /// Traces `view` with `shade(hit, rng)` giving the radiance a sample carries back. Camera-ray
 /// visibility comes from [`super::raster::visibility`] (the same nearest front face as the
 /// hierarchy gives, found faster), or from the hierarchy when geometry reaches behind the
-/// camera; shading's own rays (shadows) always use the hierarchy.
+/// camera; shading casts its own rays (VIS: [`Scene::shadowed_aimed`]). `shade` runs on the
+/// rayon pool and must not hand work back to it (a thread's band buffers are borrowed while it
+/// shades; see [`FrameSetup::trace`]).
 pub fn trace<F>(scene: &Scene, view: &View, sampling: &Sampling, shade: F) -> Traced
 where
     F: Fn(&SurfaceHit, &mut SampleRng) -> f32 + Sync,
@@ -478,7 +480,10 @@ impl<'a> FrameSetup<'a> {
         }
     }
 
-    /// Traces the frame with `shade(hit, rng)` giving the radiance a sample carries back.
+    /// Traces the frame with `shade(hit, rng)` giving the radiance a sample carries back. Each
+    /// pool thread rasterises and shades its bands in buffers it keeps between frames, borrowed
+    /// while `shade` runs: a `shade` that ran rayon work could make the thread take up another
+    /// band meanwhile, which panics (already borrowed) rather than mixing the two.
     pub fn trace<F>(self, shade: F) -> Traced
     where
         F: Fn(&SurfaceHit, &mut SampleRng) -> f32 + Sync,
