@@ -341,3 +341,51 @@ fn raster_visibility_agrees_with_the_hierarchy() {
         "pixels whose mean triangle id differs between the two methods"
     );
 }
+
+/// The pool's threads keep their band buffers from frame to frame: a frame traced after others
+/// of different sizes and sample counts on the same thread is the frame traced first, bit for
+/// bit, and both are what a two-thread pool traces.
+#[test]
+fn kept_band_buffers_do_not_leak_between_frames() {
+    use vistir::render::trace::{SampleRng, SurfaceHit, trace};
+    let mut mesh = icosphere(3);
+    cuboid(&mut mesh, [-0.4, -2.5, -0.3], [0.4, 2.5, 0.3]);
+    let scene = Scene::new(model(mesh));
+    let near = View::look_at(
+        camera(256, 30.0),
+        Vector3::new(4.0, 3.0, 5.0),
+        Vector3::zeros(),
+        -Vector3::z(),
+    );
+    let far = View::look_at(
+        camera(96, 20.0),
+        Vector3::new(-9.0, 2.0, 6.0),
+        Vector3::zeros(),
+        -Vector3::z(),
+    );
+    let shade = |hit: &SurfaceHit, rng: &mut SampleRng| hit.triangle as f32 + rng.uniform() as f32;
+    let sampling = |n| Sampling {
+        samples_per_pixel: n,
+        seed: 5,
+    };
+    let one = rayon::ThreadPoolBuilder::new()
+        .num_threads(1)
+        .build()
+        .unwrap();
+    let (first, again) = one.install(|| {
+        let first = trace(&scene, &near, &sampling(4), shade);
+        trace(&scene, &far, &sampling(9), shade);
+        trace(&scene, &near, &sampling(1), shade);
+        (first, trace(&scene, &near, &sampling(4), shade))
+    });
+    assert!(first.coverage.data().iter().filter(|&&c| c > 0.0).count() > 10_000);
+    assert!(
+        first == again,
+        "a frame changed after other frames ran on the thread"
+    );
+    let two = rayon::ThreadPoolBuilder::new()
+        .num_threads(2)
+        .build()
+        .unwrap();
+    assert!(two.install(|| trace(&scene, &near, &sampling(4), shade)) == first);
+}
