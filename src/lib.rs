@@ -21,6 +21,7 @@ pub mod geometry;
 pub mod imgproc;
 pub mod imu;
 pub mod io;
+mod num;
 pub mod orbit;
 pub mod render;
 pub mod report;

@@ -101,6 +101,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::imgproc::filters::{Border, GaussianKernel, gaussian_blur};
 use crate::imgproc::{Gray, GrayF32, GrayU8, GrayU16, ImageError};
+use crate::num::larger;
 use crate::render::planck::{BandTable, PlanckError, TIR_BAND_M};
 
 /// Rows per noise band: each band has its own random stream, so bands can run in parallel
@@ -246,15 +247,15 @@ fn check_radiance(camera: Camera, radiance: &GrayF32) -> Result<f32, SensorError
     for c in chunks {
         for k in 0..8 {
             good[k] &= ok(c[k]);
-            max[k] = if c[k] > max[k] { c[k] } else { max[k] };
+            max[k] = larger(max[k], c[k]);
         }
     }
     for (k, &v) in rest.iter().enumerate() {
         good[k] &= ok(v);
-        max[k] = if v > max[k] { v } else { max[k] };
+        max[k] = larger(max[k], v);
     }
     if good.iter().all(|&g| g) {
-        return Ok(max.iter().fold(0f32, |a, &b| if b > a { b } else { a }));
+        return Ok(max.iter().fold(0f32, |a, &b| larger(a, b)));
     }
     let i = radiance.data().iter().position(|&v| !ok(v)).unwrap_or(0);
     Err(SensorError::Radiance {

@@ -44,6 +44,7 @@ use super::pyramid::reflect101;
 pub use super::subpix::{SubPixParams, corner_sub_pix};
 use super::{FeatureError, Keypoint};
 use crate::imgproc::GrayU8;
+use crate::num::larger;
 
 /// How to spread corners over the image (after OpenCV's selection, which has none).
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -691,13 +692,6 @@ fn scan_row(
         }
         x0 += n;
     }
-}
-
-/// The larger of two scores: `f32::max` for the finite scores of an 8-bit image, written as a
-/// compare and select so that loops over it vectorise.
-#[inline(always)]
-fn larger(a: f32, b: f32) -> f32 {
-    if b > a { b } else { a }
 }
 
 /// A candidate as one sortable word: the score mapped monotonically to u32 (the order of

@@ -21,6 +21,7 @@ use rayon::prelude::*;
 
 use super::trace::{PixelSampler, SampleRng, Sampling, Scene};
 use crate::camera::Intrinsics;
+use crate::num::{larger, smaller};
 
 /// Rows per parallel band.
 pub(super) const BAND_ROWS: usize = 16;
@@ -265,7 +266,7 @@ impl<'a> Rasterizer<'a> {
                 if bounded {
                     for (&(pu, pv, slope, k), top) in t.edges.iter().zip(&mut at_top) {
                         let e1 = pu + slope * (v1 - pv);
-                        bound[k] = min(bound[k], floor(max(*top, e1) + 0.5 + SPAN_SLACK_PX));
+                        bound[k] = smaller(bound[k], floor(larger(*top, e1) + 0.5 + SPAN_SLACK_PX));
                         *top = e1;
                     }
                 }
@@ -335,19 +336,6 @@ impl<'a> Rasterizer<'a> {
             }
         }
     }
-}
-
-/// The smaller of two numbers that are never NaN here (`f64::min` also handles NaN, which
-/// costs instructions in the inner loops).
-#[inline]
-fn min(a: f64, b: f64) -> f64 {
-    if b < a { b } else { a }
-}
-
-/// The larger of two numbers that are never NaN here.
-#[inline]
-fn max(a: f64, b: f64) -> f64 {
-    if b > a { b } else { a }
 }
 
 /// `x.floor()` for the pixel coordinates here (|x| < 2⁶²), without a library call.
