@@ -30,10 +30,6 @@
 
 use criterion::{Criterion, criterion_group, criterion_main};
 
-/// The allocator the `vistir` binary uses (see `src/main.rs`), so that the bench times what the
-/// command line runs.
-#[global_allocator]
-static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
 use vistir::render::cloudsat;
 use vistir::render::cycles::{CyclesJob, cycles_job};
 use vistir::render::frame::{camera_views, earth_light, vis_light};
@@ -41,6 +37,11 @@ use vistir::render::pipeline::{Bands, ScenarioRenderer};
 use vistir::render::trace::{Sampling, Scene};
 use vistir::render::vis::render_vis;
 use vistir::scenario::{Scenario, generate_truth};
+
+/// The allocator the `vistir` binary uses (see `src/main.rs`), so that the bench times what the
+/// command line runs.
+#[global_allocator]
+static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
 
 fn render(c: &mut Criterion) {
     let mut s = Scenario::builtin("15m-range").unwrap();

@@ -301,20 +301,32 @@ fn shadows_move_with_the_sun() {
 /// so it is good to half a pixel; measured ≤ 0.07 px.
 const SHADOW_TIP_TOL_PX: f64 = 0.5;
 
+/// A unit sphere (`levels` subdivisions) crossed by a long bar: shared edges, occlusion and
+/// both windings on screen for the visibility tests.
+fn sphere_and_bar(levels: usize) -> Scene {
+    let mut mesh = icosphere(levels);
+    cuboid(&mut mesh, [-0.4, -2.5, -0.3], [0.4, 2.5, 0.3]);
+    Scene::new(model(mesh))
+}
+
+/// A square camera of `size` pixels and field of view `hfov_deg` at `eye`, looking at the
+/// origin.
+fn looking_at_origin(size: u32, hfov_deg: f64, eye: [f64; 3]) -> View {
+    View::look_at(
+        camera(size, hfov_deg),
+        Vector3::from(eye),
+        Vector3::zeros(),
+        -Vector3::z(),
+    )
+}
+
 /// Rasterised camera visibility and one hierarchy query per ray pick the same triangle for
 /// every sample, up to samples that fall within `f32` rounding of a shared edge.
 #[test]
 fn raster_visibility_agrees_with_the_hierarchy() {
     use vistir::render::trace::{Visibility, trace_with};
-    let mut mesh = icosphere(4);
-    cuboid(&mut mesh, [-0.4, -2.5, -0.3], [0.4, 2.5, 0.3]);
-    let scene = Scene::new(model(mesh));
-    let view = View::look_at(
-        camera(256, 30.0),
-        Vector3::new(4.0, 3.0, 5.0),
-        Vector3::zeros(),
-        -Vector3::z(),
-    );
+    let scene = sphere_and_bar(4);
+    let view = looking_at_origin(256, 30.0, [4.0, 3.0, 5.0]);
     let sampling = Sampling {
         samples_per_pixel: 4,
         seed: 9,
@@ -348,21 +360,9 @@ fn raster_visibility_agrees_with_the_hierarchy() {
 #[test]
 fn kept_band_buffers_do_not_leak_between_frames() {
     use vistir::render::trace::{SampleRng, SurfaceHit, trace};
-    let mut mesh = icosphere(3);
-    cuboid(&mut mesh, [-0.4, -2.5, -0.3], [0.4, 2.5, 0.3]);
-    let scene = Scene::new(model(mesh));
-    let near = View::look_at(
-        camera(256, 30.0),
-        Vector3::new(4.0, 3.0, 5.0),
-        Vector3::zeros(),
-        -Vector3::z(),
-    );
-    let far = View::look_at(
-        camera(96, 20.0),
-        Vector3::new(-9.0, 2.0, 6.0),
-        Vector3::zeros(),
-        -Vector3::z(),
-    );
+    let scene = sphere_and_bar(3);
+    let near = looking_at_origin(256, 30.0, [4.0, 3.0, 5.0]);
+    let far = looking_at_origin(96, 20.0, [-9.0, 2.0, 6.0]);
     let shade = |hit: &SurfaceHit, rng: &mut SampleRng| hit.triangle as f32 + rng.uniform() as f32;
     let sampling = |n| Sampling {
         samples_per_pixel: n,

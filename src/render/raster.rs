@@ -242,6 +242,9 @@ impl<'a> Rasterizer<'a> {
         // Each triangle's columns row by row, and the hull of them per row.
         for &ti in &self.band_tris[b] {
             let t = &self.tris[ti as usize];
+            if t.sgn == 0.0 {
+                continue;
+            }
             // Jitter reaches half a pixel beyond a pixel's centre.
             let (bx0, by0, bx1, by1t) = t.bounds;
             // (Clamped to the band, so ≥ 0: through `i64`, one instruction.)
@@ -249,14 +252,15 @@ impl<'a> Rasterizer<'a> {
             let yb = ((-floor(-(by1t + 0.5))).min((by1 - 1) as f64)) as i64 as usize;
             let xa = floor(bx0 - 0.5).max(x0 as f64);
             let xb = (-floor(-(bx1 + 0.5))).min((x1 - 1) as f64);
-            if t.sgn == 0.0 {
-                continue;
-            }
             // A footprint a few columns wide has little to leave out.
             let bounded = xb - xa >= NARROW_MIN_COLUMNS;
-            // Each edge's `u` at the top of the row (the bottom of the previous one).
+            // Each edge's `u` at the top of the row (the bottom of the previous one), when the
+            // edges bound the span.
             let v_top = ya as f64 - 0.5;
-            let mut at_top = t.edges.map(|(pu, pv, slope, _)| pu + slope * (v_top - pv));
+            let mut at_top = match bounded {
+                true => t.edges.map(|(pu, pv, slope, _)| pu + slope * (v_top - pv)),
+                false => [0.0; 3],
+            };
             for y in ya..yb + 1 {
                 // The columns whose samples (within half a pixel of the centre) can pass all
                 // three edge tests on this row: a superset, the tests decide.

@@ -608,23 +608,13 @@ impl<'a> FrameSetup<'a> {
     }
 }
 
-/// A `w × h` image of zeros, written by the pool's threads in parallel chunks. A frame's two
-/// 4-MiB images otherwise come from `calloc`, which clears fresh pages with one thread's
-/// `memset`: the page faults and the clearing took ≈ 8 % of a 1-spp VIS frame's CPU time, all
-/// of it on one thread (`perf`, 2 threads).
+/// A `w × h` image of zeros, written by the pool's threads (rayon's indexed `collect` fills
+/// the vector in place, chunk by chunk). A frame's two 4-MiB images otherwise come from
+/// `calloc`, which clears fresh pages with one thread's `memset`: the page faults and the
+/// clearing took ≈ 8 % of a 1-spp VIS frame's CPU time, all of it on one thread (`perf`, 2
+/// threads).
 fn zeroed_image(w: usize, h: usize) -> GrayF32 {
-    const CHUNK: usize = 1 << 16;
-    let len = w * h;
-    let mut data: Vec<f32> = Vec::with_capacity(len);
-    data.spare_capacity_mut()[..len]
-        .par_chunks_mut(CHUNK)
-        .for_each(|chunk| {
-            for x in chunk {
-                x.write(0.0);
-            }
-        });
-    // SAFETY: the first `len` elements were all written just above.
-    unsafe { data.set_len(len) };
+    let data: Vec<f32> = rayon::iter::repeat_n(0.0, w * h).collect();
     GrayF32::from_vec(w, h, data, "traced image").expect("w × h samples")
 }
 
