@@ -214,10 +214,10 @@ pub fn marginalize(
     let eig = faer::Mat::<f64>::from_fn(ns, ns, |i, j| lambda[(i, j)])
         .self_adjoint_eigen(faer::Side::Lower)
         .map_err(|e| GraphError::SingularSystem(format!("marginal eigendecomposition: {e:?}")))?;
-    let (values_, vectors) = (eig.S().column_vector(), eig.U());
-    let max = (0..ns).map(|i| values_[i]).fold(0.0, f64::max);
+    let (eigenvalues, vectors) = (eig.S().column_vector(), eig.U());
+    let max = (0..ns).map(|i| eigenvalues[i]).fold(0.0, f64::max);
     let keep: Vec<usize> = (0..ns)
-        .filter(|&i| values_[i] > MARGINAL_RANK_RTOL * max)
+        .filter(|&i| eigenvalues[i] > MARGINAL_RANK_RTOL * max)
         .collect();
     if keep.is_empty() {
         return Err(GraphError::SingularSystem(
@@ -227,7 +227,7 @@ pub fn marginalize(
     let mut a = DMatrix::zeros(keep.len(), ns);
     let mut b = DVector::zeros(keep.len());
     for (row, &i) in keep.iter().enumerate() {
-        let s = values_[i].sqrt();
+        let s = eigenvalues[i].sqrt();
         let v = vectors.col(i);
         let mut dot = 0.0;
         for r in 0..ns {

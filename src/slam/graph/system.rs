@@ -199,6 +199,17 @@ pub(crate) struct Step {
     pub dl: Vec<Vector3<f64>>,
 }
 
+/// `Σ a_k b_k`, summed in order (the assembly's sums do not depend on how a library groups
+/// them).
+#[inline(always)]
+fn dot_in_order(a: &[f64], b: &[f64]) -> f64 {
+    let mut v = 0.0;
+    for (x, y) in a.iter().zip(b) {
+        v += x * y;
+    }
+    v
+}
+
 /// Calls `f(i, j, (aᵀ b)_ij)` for `a` (m × p) and `b` (m × q), both column-major, every
 /// entry summed over the rows in order.
 #[inline(always)]
@@ -207,11 +218,7 @@ fn for_each_at_b(a: &DMatrix<f64>, b: &DMatrix<f64>, mut f: impl FnMut(usize, us
     let (sa, sb) = (a.as_slice(), b.as_slice());
     for (j, cb) in sb.chunks_exact(m).enumerate() {
         for (i, ca) in sa.chunks_exact(m).enumerate() {
-            let mut v = 0.0;
-            for (x, y) in ca.iter().zip(cb) {
-                v += x * y;
-            }
-            f(i, j, v);
+            f(i, j, dot_in_order(ca, cb));
         }
     }
 }
@@ -243,11 +250,7 @@ fn for_each_h(
 fn add_at_r(a: &DMatrix<f64>, r: &DVector<f64>, out: &mut [f64]) {
     let m = a.nrows();
     for (o, ca) in out.iter_mut().zip(a.as_slice().chunks_exact(m)) {
-        let mut v = 0.0;
-        for (x, y) in ca.iter().zip(r.as_slice()) {
-            v += x * y;
-        }
-        *o += v;
+        *o += dot_in_order(ca, r.as_slice());
     }
 }
 
