@@ -45,6 +45,7 @@ impl Visibility {
 }
 
 /// A frame's front-facing triangle, projected.
+#[derive(Clone, Copy)]
 struct Projected {
     id: u32,
     bounds: (f64, f64, f64, f64),
@@ -137,56 +138,69 @@ impl<'a> Rasterizer<'a> {
         if cam.iter().any(|c| c.z < NEAR_M) {
             return None;
         }
-        // Front-facing triangles with their pixel bounds and edge data.
-        let tris: Vec<Projected> = mesh
-            .triangles
-            .par_iter()
-            .with_min_len(2048)
-            .enumerate()
-            .filter_map(|(i, t)| {
-                let [a, b, c] = t.v.map(|v| cam[v as usize]);
-                let n = (b - a).cross(&(c - a));
-                let d = n.dot(&a);
-                // Front-facing: the camera (origin) is on the side the normal points to.
-                if d >= 0.0 {
-                    return None;
+        // A front-facing triangle with its pixel bounds and edge data.
+        let project = |i: usize, t: &super::mesh::Triangle| -> Option<Projected> {
+            let [a, b, c] = t.v.map(|v| cam[v as usize]);
+            let n = (b - a).cross(&(c - a));
+            let d = n.dot(&a);
+            // Front-facing: the camera (origin) is on the side the normal points to.
+            if d >= 0.0 {
+                return None;
+            }
+            let p = [a, b, c].map(|q| (k.fx * q.x / q.z + k.cx, k.fy * q.y / q.z + k.cy));
+            let bounds = (
+                p[0].0.min(p[1].0).min(p[2].0),
+                p[0].1.min(p[1].1).min(p[2].1),
+                p[0].0.max(p[1].0).max(p[2].0),
+                p[0].1.max(p[1].1).max(p[2].1),
+            );
+            let [(ax, ay), (bx, by), (cx, cy)] = p;
+            let area = (bx - ax) * (cy - ay) - (by - ay) * (cx - ax);
+            let sgn = if area == 0.0 { 0.0 } else { area.signum() };
+            let edges = [(p[0], p[1]), (p[1], p[2]), (p[2], p[0])].map(|((pu, pv), (qu, qv))| {
+                let (du, dv) = (qu - pu, qv - pv);
+                match (dv.abs() >= MIN_SPAN_SLOPE, sgn * dv > 0.0) {
+                    (false, _) => (f64::INFINITY, 0.0, 0.0, 0),
+                    (true, true) => (pu, pv, du / dv, 0),
+                    (true, false) => (-pu, pv, -(du / dv), 1),
                 }
-                let p = [a, b, c].map(|q| (k.fx * q.x / q.z + k.cx, k.fy * q.y / q.z + k.cy));
-                let bounds = (
-                    p[0].0.min(p[1].0).min(p[2].0),
-                    p[0].1.min(p[1].1).min(p[2].1),
-                    p[0].0.max(p[1].0).max(p[2].0),
-                    p[0].1.max(p[1].1).max(p[2].1),
+            });
+            // Edge p → q: (qu − pu)(v − pv) − (qv − pv)(u − pu), expanded.
+            let edge_fns =
+                [(p[0], p[1]), (p[1], p[2]), (p[2], p[0])].map(|((pu, pv), (qu, qv))| {
+                    let (du, dv) = (qu - pu, qv - pv);
+                    (-sgn * dv, sgn * du, sgn * (dv * pu - du * pv))
+                });
+            Some(Projected {
+                id: i as u32,
+                bounds,
+                n,
+                d,
+                sgn,
+                edges,
+                edge_fns,
+            })
+        };
+        // The front-facing triangles, in index order: in chunks, each into a vector of the
+        // chunk's size (a filtered parallel `collect` grows its pieces by reallocation, ≈ 4 M
+        // instructions of copying a frame), then joined.
+        const CHUNK: usize = 2048;
+        let chunks: Vec<Vec<Projected>> = mesh
+            .triangles
+            .par_chunks(CHUNK)
+            .enumerate()
+            .map(|(c, chunk)| {
+                let mut out = Vec::with_capacity(chunk.len());
+                out.extend(
+                    chunk
+                        .iter()
+                        .enumerate()
+                        .filter_map(|(i, t)| project(c * CHUNK + i, t)),
                 );
-                let [(ax, ay), (bx, by), (cx, cy)] = p;
-                let area = (bx - ax) * (cy - ay) - (by - ay) * (cx - ax);
-                let sgn = if area == 0.0 { 0.0 } else { area.signum() };
-                let edges =
-                    [(p[0], p[1]), (p[1], p[2]), (p[2], p[0])].map(|((pu, pv), (qu, qv))| {
-                        let (du, dv) = (qu - pu, qv - pv);
-                        match (dv.abs() >= MIN_SPAN_SLOPE, sgn * dv > 0.0) {
-                            (false, _) => (f64::INFINITY, 0.0, 0.0, 0),
-                            (true, true) => (pu, pv, du / dv, 0),
-                            (true, false) => (-pu, pv, -(du / dv), 1),
-                        }
-                    });
-                // Edge p → q: (qu − pu)(v − pv) − (qv − pv)(u − pu), expanded.
-                let edge_fns =
-                    [(p[0], p[1]), (p[1], p[2]), (p[2], p[0])].map(|((pu, pv), (qu, qv))| {
-                        let (du, dv) = (qu - pu, qv - pv);
-                        (-sgn * dv, sgn * du, sgn * (dv * pu - du * pv))
-                    });
-                Some(Projected {
-                    id: i as u32,
-                    bounds,
-                    n,
-                    d,
-                    sgn,
-                    edges,
-                    edge_fns,
-                })
+                out
             })
             .collect();
+        let tris: Vec<Projected> = chunks.concat();
         // Each band's triangles: those whose pixel bounds (widened by the half-pixel jitter)
         // reach its rows and the rectangle's columns.
         let band_count = (y1 - y0).div_ceil(BAND_ROWS);

@@ -207,51 +207,53 @@ impl ShadowGrid {
         let ny = ((hi.1 - origin.1) / cell).ceil() as usize + pad + 1;
         let blocking = cone_radius.sin() + 1e-9;
         // With back-face culling only triangles turned away from the light can block.
-        let footprints: Vec<(u32, Footprint)> = mesh
-            .triangles
-            .iter()
-            .zip(normals)
-            .enumerate()
-            .filter(|(_, (_, n))| n.dot(&dir) < blocking)
-            .map(|(id, (t, _))| {
-                let c = t.v.map(|k| proj[k as usize]);
-                let wmax = c[0].2.max(c[1].2).max(c[2].2);
-                let (u0, u1) = (
-                    c[0].0.min(c[1].0).min(c[2].0),
-                    c[0].0.max(c[1].0).max(c[2].0),
-                );
-                let (v0, v1) = (
-                    c[0].1.min(c[1].1).min(c[2].1),
-                    c[0].1.max(c[1].1).max(c[2].1),
-                );
-                let (du1, dv1, dw1) = (c[1].0 - c[0].0, c[1].1 - c[0].1, c[1].2 - c[0].2);
-                let (du2, dv2, dw2) = (c[2].0 - c[0].0, c[2].1 - c[0].1, c[2].2 - c[0].2);
-                let det = du1 * dv2 - du2 * dv1;
-                let plane = (det.abs()
-                    > 1e-12 * (du1.abs() + du2.abs() + dv1.abs() + dv2.abs()).powi(2))
-                .then(|| {
-                    let gu = (dw1 * dv2 - dw2 * dv1) / det;
-                    let gv = (du1 * dw2 - du2 * dw1) / det;
-                    (gu, gv, c[0].2 - gu * c[0].0 - gv * c[0].1)
-                });
-                // The cells within `drift` of the triangle's bounds: a ray from any of them
-                // may reach it.
-                let footprint = Footprint {
-                    i0: ((u0 - drift - origin.0) / cell).floor() as usize,
-                    i1: (((u1 + drift - origin.0) / cell).floor() as usize).min(nx - 1),
-                    j0: ((v0 - drift - origin.1) / cell).floor() as usize,
-                    j1: (((v1 + drift - origin.1) / cell).floor() as usize).min(ny - 1),
-                    wmax,
-                    plane,
-                    corners: c.map(|(a, b, _)| (a, b)),
-                };
-                (id as u32, footprint)
-            })
-            .collect();
+        let mut footprints: Vec<(u32, Footprint)> = Vec::with_capacity(mesh.triangles.len());
+        footprints.extend(
+            mesh.triangles
+                .iter()
+                .zip(normals)
+                .enumerate()
+                .filter(|(_, (_, n))| n.dot(&dir) < blocking)
+                .map(|(id, (t, _))| {
+                    let c = t.v.map(|k| proj[k as usize]);
+                    let wmax = c[0].2.max(c[1].2).max(c[2].2);
+                    let (u0, u1) = (
+                        c[0].0.min(c[1].0).min(c[2].0),
+                        c[0].0.max(c[1].0).max(c[2].0),
+                    );
+                    let (v0, v1) = (
+                        c[0].1.min(c[1].1).min(c[2].1),
+                        c[0].1.max(c[1].1).max(c[2].1),
+                    );
+                    let (du1, dv1, dw1) = (c[1].0 - c[0].0, c[1].1 - c[0].1, c[1].2 - c[0].2);
+                    let (du2, dv2, dw2) = (c[2].0 - c[0].0, c[2].1 - c[0].1, c[2].2 - c[0].2);
+                    let det = du1 * dv2 - du2 * dv1;
+                    let plane = (det.abs()
+                        > 1e-12 * (du1.abs() + du2.abs() + dv1.abs() + dv2.abs()).powi(2))
+                    .then(|| {
+                        let gu = (dw1 * dv2 - dw2 * dv1) / det;
+                        let gv = (du1 * dw2 - du2 * dw1) / det;
+                        (gu, gv, c[0].2 - gu * c[0].0 - gv * c[0].1)
+                    });
+                    // The cells within `drift` of the triangle's bounds: a ray from any of them
+                    // may reach it.
+                    let footprint = Footprint {
+                        i0: ((u0 - drift - origin.0) / cell).floor() as usize,
+                        i1: (((u1 + drift - origin.0) / cell).floor() as usize).min(nx - 1),
+                        j0: ((v0 - drift - origin.1) / cell).floor() as usize,
+                        j1: (((v1 + drift - origin.1) / cell).floor() as usize).min(ny - 1),
+                        wmax,
+                        plane,
+                        corners: c.map(|(a, b, _)| (a, b)),
+                    };
+                    (id as u32, footprint)
+                }),
+        );
         // Each triangle's cells row by row, the counts per cell (as steps where a row's run
         // starts and ends, summed), offsets, then the entries: each cell lists the triangles
         // that come within `drift` of it.
-        let mut runs: Vec<(u32, u32, u32)> = Vec::new();
+        // (Most footprints span a few rows of cells.)
+        let mut runs: Vec<(u32, u32, u32)> = Vec::with_capacity(4 * footprints.len());
         let mut run_start = Vec::with_capacity(footprints.len() + 1);
         let mut steps = vec![0i32; nx * ny + 1];
         for (_, f) in &footprints {

@@ -214,12 +214,15 @@ pub struct VisShadows {
     pub sun: Option<ShadowGrid>,
     pub earth: Option<ShadowGrid>,
     sun_cone: Option<Cone>,
-    /// Per mesh triangle (empty under [`VisLight::FullyLit`]).
-    triangles: Vec<TriangleLight>,
+    /// Per mesh triangle (empty under [`VisLight::FullyLit`]); `None` for a triangle turned
+    /// away from the camera, which no camera ray can meet (worked out on the spot should one be
+    /// shaded all the same).
+    triangles: Vec<Option<TriangleLight>>,
 }
 
 impl VisShadows {
-    pub fn new(scene: &Scene, light: &VisLight) -> Self {
+    /// The frame's shortcuts for a camera at `eye` (target frame).
+    pub fn new(scene: &Scene, light: &VisLight, eye: &Vector3<f64>) -> Self {
         match light {
             VisLight::FullyLit { .. } => Self::default(),
             VisLight::Natural {
@@ -242,7 +245,14 @@ impl VisShadows {
                         (0..scene.target.mesh.triangles.len())
                             .into_par_iter()
                             .with_min_len(1024)
-                            .map(|t| TriangleLight::new(scene, t, sun_dir, earth.as_ref()))
+                            .map(|t| {
+                                // Only camera rays meet a triangle, front faces only: one
+                                // turned away from the eye (by a margin far beyond rounding)
+                                // is never shaded.
+                                let [a, ..] = scene.target.mesh.corners(t);
+                                let seen = scene.normal(t).dot(&(eye - a)) > -1e-9;
+                                seen.then(|| TriangleLight::new(scene, t, sun_dir, earth.as_ref()))
+                            })
                             .collect()
                     },
                 );
@@ -278,8 +288,8 @@ pub fn radiance(
             earth,
         } => {
             let t = match shadows.triangles.get(hit.triangle) {
-                Some(t) => *t,
-                None => TriangleLight::new(scene, hit.triangle, sun_dir, earth.as_ref()),
+                Some(Some(t)) => *t,
+                _ => TriangleLight::new(scene, hit.triangle, sun_dir, earth.as_ref()),
             };
             let mut l_out = 0.0;
             if *sun_irradiance_w_m2 > 0.0 && t.sun_nl > 0.0 {
@@ -313,8 +323,9 @@ pub fn radiance(
 /// Renders the VIS radiance image of `view`.
 pub fn render_vis(scene: &Scene, view: &View, light: &VisLight, sampling: &Sampling) -> Traced {
     // The lights' set-up and the camera's (projection, bands) are independent: build them at once.
+    let eye = view.target_from_cam.isometry().translation.vector;
     let (shadows, setup) = rayon::join(
-        || VisShadows::new(scene, light),
+        || VisShadows::new(scene, light, &eye),
         || FrameSetup::new(scene, view, sampling, Visibility::Raster),
     );
     setup.trace(|hit, rng| radiance(scene, light, &shadows, hit, rng))
