@@ -82,6 +82,13 @@ pub(super) struct BandSample {
 const NO_HIT: u32 = u32::MAX;
 
 impl BandSample {
+    /// The nearest hit `(depth, triangle)`: the depth along `dir` (the ray distance over
+    /// `|dir|`).
+    #[inline]
+    pub fn hit_depth(&self) -> Option<(f64, u32)> {
+        (self.triangle != NO_HIT).then_some((self.t, self.triangle))
+    }
+
     /// The nearest hit `(t, triangle)`.
     #[inline]
     pub fn hit(&self) -> Option<(f64, u32)> {

@@ -502,22 +502,23 @@ impl<'a> FrameSetup<'a> {
         let (x0, y0, x1, y1) = rect;
         let (mut radiance, mut coverage) =
             rayon::join(|| zeroed_image(w, h), || zeroed_image(w, h));
-        // The radiance a sample carries back, given its hit and its ray's direction in the camera
-        // (`((u − cx)/fx, (v − cy)/fy)` of its position).
-        let sample_radiance = |hit: (f64, usize), (dx, dy): (f64, f64), rng: &mut SampleRng| {
-            let d = (rot * Vector3::new(dx, dy, 1.0)).normalize();
-            let (t, tri) = hit;
-            let tr = &scene.target.mesh.triangles[tri];
-            let surface = SurfaceHit {
-                triangle: tri,
-                material: tr.material as usize,
-                part: tr.part as usize,
-                point: origin + d * t,
-                normal: scene.normals[tri],
-                to_camera: -d,
+        // The radiance a sample carries back, given the triangle it hit, its ray's direction in
+        // the camera `(dx, dy)` (`((u − cx)/fx, (v − cy)/fy)` of its position) and its hit's
+        // depth along `(dx, dy, 1)` (the ray distance over that vector's length).
+        let sample_radiance =
+            |tri: usize, (dx, dy): (f64, f64), depth: f64, rng: &mut SampleRng| {
+                let r = rot * Vector3::new(dx, dy, 1.0);
+                let tr = &scene.target.mesh.triangles[tri];
+                let surface = SurfaceHit {
+                    triangle: tri,
+                    material: tr.material as usize,
+                    part: tr.part as usize,
+                    point: origin + r * depth,
+                    normal: scene.normals[tri],
+                    to_camera: r * (-1.0 / (dx * dx + dy * dy + 1.0).sqrt()),
+                };
+                shade(&surface, rng)
             };
-            shade(&surface, rng)
-        };
         if let Some(raster) = raster {
             // Each band is rasterised and shaded by one thread while its samples are in cache.
             let chunk = super::raster::BAND_ROWS * w;
@@ -537,11 +538,12 @@ impl<'a> FrameSetup<'a> {
                             for (x, pixel) in cols.zip(samples.chunks_exact(n as usize)) {
                                 let (mut sum, mut hits) = (0f64, 0u32);
                                 for sample in pixel {
-                                    if let Some((t, tri)) = sample.hit() {
+                                    if let Some((depth, tri)) = sample.hit_depth() {
                                         let mut rng = sample.rng;
                                         sum += sample_radiance(
-                                            (t, tri as usize),
+                                            tri as usize,
                                             sample.dir,
+                                            depth,
                                             &mut rng,
                                         ) as f64;
                                         hits += 1;
@@ -584,8 +586,10 @@ impl<'a> FrameSetup<'a> {
                                     t_max: f32::INFINITY,
                                 })
                                 .map(|h| (h.t as f64, h.triangle as usize));
-                            if let Some(hit) = hit {
-                                sum += sample_radiance(hit, (d_cam.x, d_cam.y), &mut rng) as f64;
+                            if let Some((t, tri)) = hit {
+                                let depth = t / d_cam.norm();
+                                sum += sample_radiance(tri, (d_cam.x, d_cam.y), depth, &mut rng)
+                                    as f64;
                                 hits += 1;
                             }
                         }

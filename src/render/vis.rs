@@ -110,13 +110,20 @@ impl Lobe {
         if self.specular <= 0.0 {
             return self.diffuse;
         }
-        let h = (l + v).normalize();
-        let nh = n.dot(&h).max(0.0);
+        // With the half vector h = (l + v)/|l + v| and |l + v|² = 2·(1 + l·v) = 2c:
+        // n·h = (n·l + n·v)/√(2c) and v·h = √(c/2), so h itself is never formed, and
+        // D·G/(4·(n·l)(n·v)) gathers into one quotient:
+        //   D = α²/(π·q²) with q = (n·h)²(α² − 1) + 1 = m/(2c), m = (n·l + n·v)²(α² − 1) + 2c;
+        //   G = G1(l)·2(n·v)/((n·v) + s), s = √(α² + (1 − α²)(n·v)²);
+        //   D·G/(4(n·l)(n·v)) = 2·α²·G1(l)·c² / (π·m²·(n·l)·((n·v) + s)).
+        // (c > 0 and q ≥ α² > 0 whenever n·l > 0 and n·v > 0.)
         let alpha2 = self.alpha2;
-        let denom = nh * nh * (alpha2 - 1.0) + 1.0;
-        let d = alpha2 / (std::f64::consts::PI * denom * denom);
-        let g = g1_l * smith_g1(alpha2, nv);
-        self.diffuse + fresnel(self.specular, v.dot(&h)) * d * g / (4.0 * nl * nv)
+        let c = 1.0 + l.dot(v);
+        let sum = nl + nv;
+        let m = sum * sum * (alpha2 - 1.0) + 2.0 * c;
+        let s = (alpha2 + (1.0 - alpha2) * nv * nv).sqrt();
+        let dg = 2.0 * alpha2 * g1_l * c * c / (std::f64::consts::PI * m * m * nl * (nv + s));
+        self.diffuse + fresnel(self.specular, (0.5 * c).sqrt()) * dg
     }
 }
 
@@ -334,6 +341,62 @@ pub fn render_vis(scene: &Scene, view: &View, light: &VisLight, sampling: &Sampl
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The BRDF's gathered quotient (no half vector formed) equals the textbook form with the
+    /// half vector, `ρ_d/π + F(v·h)·D(n·h)·G1(l)·G1(v)/(4(n·l)(n·v))`, to rounding: random
+    /// directions on both sides, rough and sharp lobes.
+    #[test]
+    fn brdf_matches_the_half_vector_form() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        let mut unit = |rng: &mut rand_chacha::ChaCha8Rng| {
+            Vector3::new(
+                rng.random_range(-1.0..1.0),
+                rng.random_range(-1.0..1.0),
+                rng.random_range(-1.0..1.0),
+            )
+            .normalize()
+        };
+        // Near the lobe's peak both forms take `q ≈ α²` as a difference of terms of order one,
+        // so each loses about log10(1/α²) digits: rounding of a few 1e-15 over α², plus 1e-13
+        // for the rest. Measured worst (this seed): 6.4e-12 at α = 0.02, 2.0e-13 at 0.15,
+        // 9.5e-14 at 0.6, 3.7e-15 at 1.
+        let tolerance = |a2: f64| 1e-13 + 4e-15 / a2;
+        let (mut compared, mut worst) = (0, 0f64);
+        for roughness in [0.02, 0.15, 0.6, 1.0] {
+            let optics = VisOptics {
+                diffuse: 0.3,
+                specular: 0.05,
+                roughness,
+            };
+            let a2 = roughness * roughness;
+            for _ in 0..20_000 {
+                let (n, l, v) = (unit(&mut rng), unit(&mut rng), unit(&mut rng));
+                let (nl, nv) = (n.dot(&l), n.dot(&v));
+                let want = if nl <= 0.0 || nv <= 0.0 {
+                    0.0
+                } else {
+                    let h = (l + v).normalize();
+                    let nh = n.dot(&h);
+                    let q = nh * nh * (a2 - 1.0) + 1.0;
+                    let d = a2 / (std::f64::consts::PI * q * q);
+                    let g = smith_g1(a2, nl) * smith_g1(a2, nv);
+                    0.3 / std::f64::consts::PI + fresnel(0.05, v.dot(&h)) * d * g / (4.0 * nl * nv)
+                };
+                let got = brdf(&optics, &n, &l, &v);
+                let rel = (got - want).abs() / want.max(1e-300);
+                assert!(
+                    (want == 0.0 && got == 0.0) || rel < tolerance(a2),
+                    "n {n:?} l {l:?} v {v:?} α {roughness}: {got} against {want}"
+                );
+                compared += (want > 0.0) as usize;
+                worst = worst.max(if want > 0.0 { rel } else { 0.0 });
+            }
+            println!("α {roughness}: worst relative difference {worst:.2e}");
+            worst = 0.0;
+        }
+        assert!(compared > 10_000, "{compared} lit pairs");
+    }
 
     /// The Sun's cone is sampled uniformly in solid angle: every direction is unit and within
     /// the cone; `1 − cos` (uniform in `[0, 1 − cos_max]`) has the right mean and quartiles; the
