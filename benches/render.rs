@@ -7,26 +7,33 @@
 //! job (same mesh, camera, Sun, resolution and samples, direct light only) and writes the ratio.
 //! The goal: ≥ 10 VIS frames/s at 1 spp, and ≥ 20× Cycles.
 //!
-//! Measured 2026-12-14 on the 2-core machine (no other job; load 1.0–1.9), Cycles 3.4.1 on the
-//! same jobs right after each bench pass, three passes. Times are criterion's means; Cycles' are
-//! medians of its three renders. "Before" is 063b150, benched from its own worktree in each pass.
+//! Measured 2026-12-14 (second session) on the 2-core machine, three passes. In each pass
+//! a2c62c3 ("before", from its own worktree), this bench and Cycles 3.4.1 ran back to back on
+//! the same jobs. Times are criterion's means; Cycles' are medians of its three renders.
 //!
 //! | VIS 1024², shadow rays | before | this bench | Cycles | Cycles / this |
 //! |---|---|---|---|---|
-//! | 1 spp | 27.0 / 29.6 / 24.3 ms | 23.5 / 24.2 / 22.7 ms | 237 / 278 / 217 ms | 10.1 / 11.5 / 9.6× |
-//! | 4 spp | 65.3 / 68.8 / 67.1 ms | 59.0 / 57.9 / 54.8 ms | 859 / 883 / 808 ms | 14.6 / 15.3 / 14.7× |
+//! | 1 spp | 20.6 / 22.9 / 22.5 ms | 20.7 / 21.9 / 18.7 ms | 232 / 221 / 200 ms | 11.2 / 10.1 / 10.7× |
+//! | 4 spp | 65.5 / 54.5 / 52.9 ms | 53.7 / 47.9 / 46.4 ms | 900 / 705 / 704 ms | 16.8 / 14.7 / 15.2× |
 //!
-//! The ≥ 10 frames/s goal holds (≈ 42 frames/s at 1 spp); the ≥ 20× goal does not. What changed
-//! since 063b150: the camera's set-up runs while the shadow grids are built; the Sun's disc is
-//! sampled without trigonometry (a different realisation of the penumbra noise; every other step
-//! is bit-identical); tighter inner loops in the rasteriser and the grid; and the memory: each
-//! frame's ≈ 20 MB of buffers came back from glibc as fresh pages, and their page faults were
-//! 12.5 % of the frame's CPU samples (`perf`), now 3.3 % with the images zeroed in parallel,
-//! band buffers kept per thread and mimalloc (the allocator of the `vistir` binary, used here
-//! too). User-space work at 1 spp: 321 M → 297.5 M instructions (valgrind, one thread).
-//! The wall times move by ±20 % with the host from one minute to the next (Cycles more so:
-//! 205–283 ms at 1 spp over the day), so compare within a pass. Earlier figures (2026-12-13,
-//! loaded machine): 28.8–49.1 ms and 107–132 ms against Cycles' 391 and 1470 ms.
+//! The ≥ 10 frames/s goal holds (≈ 50 frames/s at 1 spp); the ≥ 20× goal does not. What changed
+//! since a2c62c3, all of it bit-identical on these frames:
+//! - the frame's set-up: no reallocation of the projected triangles, and light worked out only
+//!   for triangles that face the camera (3.9 → 3.0 ms on 2 threads);
+//! - the GGX lobe without a half vector (6 divisions and 2 square roots a specular sample
+//!   become 1 and 2), and the hit point without a normalised direction.
+//!
+//! User-space work (valgrind, one thread): 308.2 M → 293.3 M instructions at 1 spp, and
+//! 860.5 M → 841.9 M at 4 spp. The 4-spp gain in wall time is larger than the instruction
+//! count suggests: the divisions removed were on the shading's critical path.
+//!
+//! The wall times move by ±15 % with the host from one minute to the next, and Cycles more so:
+//! 200–283 ms at 1 spp and 649–900 ms at 4 spp over the two days. So compare within a pass.
+//!
+//! Earlier figures:
+//! - the first session of 2026-12-14, against 063b150: 22.7–24.2 ms and 54.8–59.0 ms against
+//!   Cycles' 217–278 ms and 808–883 ms (9.6–11.5× and 14.6–15.3×);
+//! - 2026-12-13, loaded machine: 28.8–49.1 ms and 107–132 ms against Cycles' 391 and 1470 ms.
 
 use criterion::{Criterion, criterion_group, criterion_main};
 
