@@ -349,7 +349,7 @@ mod tests {
     fn brdf_matches_the_half_vector_form() {
         use rand::{Rng, SeedableRng};
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
-        let mut unit = |rng: &mut rand_chacha::ChaCha8Rng| {
+        let unit = |rng: &mut rand_chacha::ChaCha8Rng| {
             Vector3::new(
                 rng.random_range(-1.0..1.0),
                 rng.random_range(-1.0..1.0),
