@@ -3,19 +3,17 @@
 //! light of the Earth ([`earth`]), the ray tracer ([`bvh`], [`raster`] for camera visibility,
 //! [`trace`]), what each band sees ([`vis`], [`tir`]) and a scenario's frames ([`frame`]).
 //!
-//! **Speed** (`benches/render.rs`, VIS 1024² of `15m-range` frame 0, ≈ 229k target pixels, 2
-//! cores, 2026-12-14): 22.7–24.2 ms a frame at 1 spp and 54.8–59.0 ms at 4 spp in three bench
-//! passes, against Blender 3.4 Cycles' 217–278 ms and 808–883 ms on the same job in the same
-//! passes (9.6–11.5× and 14.6–15.3×; 063b150, benched in each pass, took 24.3–29.6 and 65–69 ms).
-//! Per frame at 1 spp the user-space work is 297.5 M instructions (valgrind, single thread;
-//! 321 M at 063b150), of which: shading 40 % (the Sun's and the Earth albedo's shadow queries
-//! ≈ 26 %, a point above its cell's highest blocker being lit without a test and most shadowed
-//! points stopped by the thread's last blocker; the rest GGX, the per-triangle light, the disc
-//! sample), rasterising 30 % (the rows' spans, the samples' draws, the edge and depth tests: the
-//! target's ≈ 18k triangles are small, ≈ 8 tests a sample), the two shadow grids and the
-//! triangles' light 15 %, projecting the mesh and sorting it into bands 3.5 %. The renderer runs
-//! best with an allocator that keeps freed pages (the `vistir` binary uses mimalloc): a frame's
-//! buffers are ≈ 20 MB, and fresh pages each frame cost ≈ 12 % of its CPU time in page faults.
+//! **Speed**: `benches/render.rs` holds the measured frame times and the ratios against Blender
+//! Cycles on the same jobs (VIS 1024² of `15m-range` frame 0, ≈ 229k target pixels, 2 cores).
+//! Where a 1-spp frame's work goes (valgrind, one thread, ≈ 293 M instructions): shading ≈ 39 %
+//! (the Sun's and the Earth albedo's shadow queries ≈ 24 %, a point above its cell's highest
+//! blocker being lit without a test and most shadowed points stopped by the thread's last
+//! blocker; the rest GGX, the per-triangle light, the disc sample), rasterising ≈ 28 % (the rows'
+//! spans, the samples' draws, the edge and depth tests of the target's ≈ 18k small triangles),
+//! the two shadow grids and the triangles' light ≈ 14 %, projecting the mesh and sorting it into
+//! bands ≈ 2.5 %. The renderer runs best with an allocator that keeps freed pages (the `vistir`
+//! binary uses mimalloc): a frame's buffers are ≈ 20 MB, and fresh pages each frame cost ≈ 12 %
+//! of its CPU time in page faults.
 pub mod bvh;
 pub mod cycles;
 pub mod earth;

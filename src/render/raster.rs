@@ -92,10 +92,9 @@ impl BandSample {
     /// The nearest hit `(t, triangle)`.
     #[inline]
     pub fn hit(&self) -> Option<(f64, u32)> {
-        (self.triangle != NO_HIT).then(|| {
-            let (dx, dy) = self.dir;
-            (self.t * (dx * dx + dy * dy + 1.0).sqrt(), self.triangle)
-        })
+        let (dx, dy) = self.dir;
+        self.hit_depth()
+            .map(|(depth, triangle)| (depth * (dx * dx + dy * dy + 1.0).sqrt(), triangle))
     }
 }
 
@@ -278,9 +277,10 @@ impl<'a> Rasterizer<'a> {
             // Each edge's `u` at the top of the row (the bottom of the previous one), when the
             // edges bound the span.
             let v_top = ya as f64 - 0.5;
-            let mut at_top = match bounded {
-                true => t.edges.map(|(pu, pv, slope, _)| pu + slope * (v_top - pv)),
-                false => [0.0; 3],
+            let mut at_top = if bounded {
+                t.edges.map(|(pu, pv, slope, _)| pu + slope * (v_top - pv))
+            } else {
+                [0.0; 3]
             };
             for y in ya..yb + 1 {
                 // The columns whose samples (within half a pixel of the centre) can pass all

@@ -502,12 +502,11 @@ impl<'a> FrameSetup<'a> {
         let (x0, y0, x1, y1) = rect;
         let (mut radiance, mut coverage) =
             rayon::join(|| zeroed_image(w, h), || zeroed_image(w, h));
-        // The radiance a sample carries back, given the triangle it hit, its ray's direction in
-        // the camera `(dx, dy)` (`((u − cx)/fx, (v − cy)/fy)` of its position) and its hit's
-        // depth along `(dx, dy, 1)` (the ray distance over that vector's length).
+        // The radiance a sample carries back, given the triangle it hit, its ray's direction
+        // `r = R·(dx, dy, 1)` in the target's frame (`(dx, dy)` = `((u − cx)/fx, (v − cy)/fy)` of
+        // its position) with `1/|r|`, and its hit's depth along `r` (the ray distance over `|r|`).
         let sample_radiance =
-            |tri: usize, (dx, dy): (f64, f64), depth: f64, rng: &mut SampleRng| {
-                let r = rot * Vector3::new(dx, dy, 1.0);
+            |tri: usize, r: Vector3<f64>, inv_len: f64, depth: f64, rng: &mut SampleRng| {
                 let tr = &scene.target.mesh.triangles[tri];
                 let surface = SurfaceHit {
                     triangle: tri,
@@ -515,7 +514,7 @@ impl<'a> FrameSetup<'a> {
                     part: tr.part as usize,
                     point: origin + r * depth,
                     normal: scene.normals[tri],
-                    to_camera: r * (-1.0 / (dx * dx + dy * dy + 1.0).sqrt()),
+                    to_camera: r * -inv_len,
                 };
                 shade(&surface, rng)
             };
@@ -539,10 +538,12 @@ impl<'a> FrameSetup<'a> {
                                 let (mut sum, mut hits) = (0f64, 0u32);
                                 for sample in pixel {
                                     if let Some((depth, tri)) = sample.hit_depth() {
+                                        let (dx, dy) = sample.dir;
                                         let mut rng = sample.rng;
                                         sum += sample_radiance(
                                             tri as usize,
-                                            sample.dir,
+                                            rot * Vector3::new(dx, dy, 1.0),
+                                            1.0 / (dx * dx + dy * dy + 1.0).sqrt(),
                                             depth,
                                             &mut rng,
                                         ) as f64;
@@ -576,7 +577,9 @@ impl<'a> FrameSetup<'a> {
                         for s in 0..n {
                             let (mut rng, u, v) = sampler.sample(s);
                             let d_cam = Vector3::new((u - k.cx) / k.fx, (v - k.cy) / k.fy, 1.0);
-                            let d = (rot * d_cam).normalize();
+                            let r = rot * d_cam;
+                            let inv_len = 1.0 / d_cam.norm();
+                            let d = r * inv_len;
                             let hit = scene
                                 .bvh
                                 .closest(&Ray {
@@ -587,9 +590,8 @@ impl<'a> FrameSetup<'a> {
                                 })
                                 .map(|h| (h.t as f64, h.triangle as usize));
                             if let Some((t, tri)) = hit {
-                                let depth = t / d_cam.norm();
-                                sum += sample_radiance(tri, (d_cam.x, d_cam.y), depth, &mut rng)
-                                    as f64;
+                                sum +=
+                                    sample_radiance(tri, r, inv_len, t * inv_len, &mut rng) as f64;
                                 hits += 1;
                             }
                         }
