@@ -42,7 +42,7 @@ use vistir::render::cycles::{CyclesJob, cycles_job};
 use vistir::render::frame::{camera_views, earth_light, vis_light};
 use vistir::render::pipeline::{Bands, ScenarioRenderer};
 use vistir::render::trace::{Sampling, Scene};
-use vistir::render::vis::render_vis;
+use vistir::render::vis::{VisLight, render_vis};
 use vistir::scenario::{Scenario, generate_truth};
 
 /// The allocator the `vistir` binary uses (see `src/main.rs`), so that the bench times what the
@@ -68,6 +68,37 @@ fn render(c: &mut Criterion) {
                     &scene,
                     &vis_view,
                     &light,
+                    &Sampling {
+                        samples_per_pixel: spp,
+                        seed: 1,
+                    },
+                )
+            })
+        });
+    }
+    // The job Cycles renders has the Sun alone (it has no light like the Earth's albedo map):
+    // the same frame with the albedo off is the like-for-like comparison.
+    let sun_only = match &light {
+        VisLight::Natural {
+            sun_dir,
+            sun_irradiance_w_m2,
+            sun_angular_radius_rad,
+            ..
+        } => VisLight::Natural {
+            sun_dir: *sun_dir,
+            sun_irradiance_w_m2: *sun_irradiance_w_m2,
+            sun_angular_radius_rad: *sun_angular_radius_rad,
+            earth: None,
+        },
+        VisLight::FullyLit { .. } => unreachable!("15m-range is naturally lit"),
+    };
+    for spp in [1u32, 4] {
+        group.bench_function(format!("vis-1024-spp{spp}-sun-only"), |b| {
+            b.iter(|| {
+                render_vis(
+                    &scene,
+                    &vis_view,
+                    &sun_only,
                     &Sampling {
                         samples_per_pixel: spp,
                         seed: 1,
