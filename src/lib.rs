@@ -12,6 +12,13 @@
 //! is a plain function of plain values, so each can be run and checked on its own, and each is
 //! cross-checked against an independent reference tool in `tests/`.
 
+// `!(x > 0.0)` is how the validators and solvers reject NaN together with the out-of-range
+// values; the `partial_cmp` form clippy suggests says the same less plainly.
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
+// Fixed-size lockstep loops over several arrays (`for a in 0..3` over a box's min, max and a
+// ray's origin) read better indexed than zipped.
+#![allow(clippy::needless_range_loop)]
+
 pub mod camera;
 pub mod eval;
 pub mod features;

@@ -98,7 +98,8 @@ mod oracle {
             .filter_map(|pair| {
                 let best = pair.get(0).ok()?;
                 match pair.get(1) {
-                    Ok(second) if !(best.distance < ratio * second.distance) => None,
+                    // (OpenCV's distances are finite, so this is its `best < ratio·second` rejected.)
+                    Ok(second) if best.distance >= ratio * second.distance => None,
                     _ => Some(from_dmatch(&best)),
                 }
             })

@@ -26,7 +26,7 @@ pub struct Match {
 }
 
 /// The matcher's filters. All off by default, which is plain nearest-neighbour matching.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct MatchParams {
     /// Lowe's ratio: keep the best match only if `best < ratio · second best` (SPECS §6: 0.9 in
     /// Kimera's loop closer). `None` disables the test. A query with a single candidate passes.
@@ -35,16 +35,6 @@ pub struct MatchParams {
     pub cross_check: bool,
     /// Largest accepted Hamming distance (bits); `None` accepts any.
     pub max_distance: Option<u32>,
-}
-
-impl Default for MatchParams {
-    fn default() -> Self {
-        Self {
-            ratio: None,
-            cross_check: false,
-            max_distance: None,
-        }
-    }
 }
 
 impl MatchParams {

@@ -269,10 +269,10 @@ pub(crate) fn epnp_checked(
     };
     let mut best: Option<(CamFromWorld, f64)> = None;
     let consider = |beta: &[f64], best: &mut Option<(CamFromWorld, f64)>| {
-        if let Some((pose, err)) = pose_of(beta) {
-            if best.as_ref().is_none_or(|(_, e)| err < *e) {
-                *best = Some((pose, err));
-            }
+        if let Some((pose, err)) = pose_of(beta)
+            && best.as_ref().is_none_or(|(_, e)| err < *e)
+        {
+            *best = Some((pose, err));
         }
     };
     // N = 1: β from the ratio of distances.

@@ -270,13 +270,14 @@ pub fn find_essential(
     ransac(&est, params)
 }
 
+/// An essential matrix's two rotations and its translation direction: (R₁, R₂, t).
+pub type EssentialDecomposition = (Rotation3<f64>, Rotation3<f64>, Unit<Vector3<f64>>);
+
 /// The two rotations and the translation direction of an essential matrix, as
 /// `cv::decomposeEssentialMat`: the four poses are (R₁, ±t), (R₂, ±t).
 ///
 /// Errors: a non-finite entry.
-pub fn decompose_essential(
-    e: &Matrix3<f64>,
-) -> Result<(Rotation3<f64>, Rotation3<f64>, Unit<Vector3<f64>>), GeometryError> {
+pub fn decompose_essential(e: &Matrix3<f64>) -> Result<EssentialDecomposition, GeometryError> {
     check_essential_finite("decompose_essential", e)?;
     let (r1, r2, t) = decompose_essential_unchecked(e).ok_or(GeometryError::Degenerate {
         solver: "decompose_essential",
