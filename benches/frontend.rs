@@ -16,11 +16,13 @@
 //! residuals) is not in these figures. In `tracking_only` the tracks age out together every 25
 //! frames, and that frame is a keyframe (`min_tracks`).
 //!
-//! Measured (this machine, 2 cores shared with other jobs, load average ≈ 8, so inflated):
-//! `keyframe` 115.7 ms (1 thread) / 112.8 ms (2 threads) median, `tracking_only` 24.3 / 23.6 ms.
-//! The keyframe's cost is the full-frame GFTT + cornerSubPix top-up (the tracking part is the
-//! `tracking_only` figure); the 30 ms backend + frontend goal is out of reach at 0.1 Hz
-//! while every frame is a keyframe that re-runs GFTT on the whole 1024² image.
+//! Measured 2026-12-23 on the 2-core machine (AMD EPYC, load ≈ 1.8 from the host), three runs,
+//! criterion's means: `keyframe` 15.3–19.8 ms on 1 thread and 10.4–12.3 ms on 2;
+//! `tracking_only` 3.4–3.5 ms and 2.3–3.0 ms. The keyframe's cost is the full-frame GFTT +
+//! cornerSubPix top-up (the tracking part is the `tracking_only` figure). The figures first
+//! written here (115.7 and 24.3 ms, 2026-12-13) came from a machine loaded to ≈ 8 and from the
+//! frontend before the later work on KLT, GFTT and the pyramid (SSE2/AVX2 kernels, GFTT on the
+//! mask's box only, pyramids rebuilt in place).
 
 mod common;
 
