@@ -41,6 +41,17 @@
 //! Issue #6 asks a median ≤ 30 ms: met in 5 of 7 passes, 31–32 ms in the other two. Before this
 //! bench's first run the backend kept gtsam's landmark rule and its sparse solve: 1171 ms median
 //! per frame, frontend 16 ms.
+//!
+//! The allocator: since 2026-12-23 the bench uses mimalloc, as the `vistir` binary does (until
+//! then it ran on the system allocator, so it timed slower allocation than the CLI has). Three
+//! interleaved runs of each that day (AMD EPYC, 2 cores, load ≈ 1.8, rendered frames):
+//!
+//! | | `push_frame` median | p90 | thread CPU time, mean | frontend alone, median |
+//! |---|---|---|---|---|
+//! | system allocator | 29.1, 36.8, 27.0 ms | 45.5, 53.6, 36.2 ms | 32.5, 36.2, 29.6 ms | 9.1, 9.3, 9.8 ms |
+//! | mimalloc | 24.5, 24.8, 24.0 ms | 33.8, 38.8, 36.3 ms | 26.9, 27.3, 26.4 ms | 8.7, 8.9, 8.5 ms |
+//!
+//! criterion's mean per `push_frame` was 28.2–29.7 ms under both.
 
 use std::time::{Duration, Instant};
 
@@ -58,6 +69,11 @@ use vistir::slam::frontend::{Frontend, gyro_rotation};
 use vistir::slam::preintegration::PreintegrationParams;
 use vistir::slam::synthetic::initial_from_truth;
 use vistir::slam::vio::{Vio, VioParams};
+
+/// The allocator the `vistir` binary uses (see `src/main.rs`), so that the bench times what
+/// `vistir vio` runs.
+#[global_allocator]
+static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
 
 /// Frames rendered (10 s apart, every one a keyframe at the scenarios' 0.1 Hz) when
 /// benchmarking; `cargo test --all-targets` runs the bench once as a test, on [`TEST_FRAMES`].
