@@ -7,9 +7,25 @@
 //! job (same mesh, camera, Sun, resolution and samples, direct light only) and writes the ratio.
 //! The goal: ≥ 10 VIS frames/s at 1 spp, and ≥ 20× Cycles.
 //!
-//! Measured 2026-12-14 (second session) on the 2-core machine, three passes. In each pass
-//! a2c62c3 ("before", from its own worktree), this bench and Cycles 3.4.1 ran back to back on
-//! the same jobs. Times are criterion's means; Cycles' are medians of its three renders.
+//! Measured 2026-12-23 on a 2-core AMD EPYC (512 KiB L2 a core; load ≈ 1.8 from the host), five
+//! passes; in each, this bench and Cycles 3.4.1 ran back to back on the same jobs. Times are
+//! criterion's means; Cycles' are medians of its three renders. "Sun only" is the same frame with
+//! the Earth's albedo off: Cycles' job has the Sun alone, so that row is the like-for-like one.
+//!
+//! | VIS 1024², shadow rays | this bench | Sun only | Cycles | Cycles / this | Cycles / Sun only |
+//! |---|---|---|---|---|---|
+//! | 1 spp | 19.6–24.3 ms | 17.3–20.4 ms | 268–322 ms | 13.2 / 12.9 / 16.5 / 13.9 / 15.3× | 15.7 / 15.5 / 17.9 / 17.8 / 16.8× |
+//! | 4 spp | 52.4–61.0 ms | 43.8–55.3 ms | 852–1090 ms | 15.4 / 15.5 / 19.9 / 14.8 / 19.1× | 16.4 / 17.9 / 22.2 / 20.7 / 20.6× |
+//!
+//! The ≥ 10 frames/s goal holds (≈ 45 frames/s at 1 spp); the ≥ 20× goal does not: it holds only
+//! like for like at 4 spp in three passes of five. The Earth's albedo costs ≈ 18 % of a 1-spp
+//! frame's instructions (valgrind, one thread: 287 M with it, 234 M without): its shadow grid,
+//! one shadow query per Earth-facing sample and the map lookups. Cycles ran ≈ 40 % slower on
+//! this machine than on the one of 2026-12-14 below, and vistir about as fast, so the ratios are
+//! the machine's as much as the code's.
+//!
+//! 2026-12-14 (second session), another 2-core machine, three passes with a2c62c3 ("before",
+//! from its own worktree), this bench and Cycles 3.4.1 back to back:
 //!
 //! | VIS 1024², shadow rays | before | this bench | Cycles | Cycles / this |
 //! |---|---|---|---|---|
