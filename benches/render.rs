@@ -77,21 +77,6 @@ fn render(c: &mut Criterion) {
     write_cycles_jobs(&scene, &vis_view, frame.sun_target.raw().normalize());
     let mut group = c.benchmark_group("render");
     group.sample_size(10);
-    for spp in [1u32, 4] {
-        group.bench_function(format!("vis-1024-spp{spp}"), |b| {
-            b.iter(|| {
-                render_vis(
-                    &scene,
-                    &vis_view,
-                    &light,
-                    &Sampling {
-                        samples_per_pixel: spp,
-                        seed: 1,
-                    },
-                )
-            })
-        });
-    }
     // The job Cycles renders has the Sun alone (it has no light like the Earth's albedo map):
     // the same frame with the albedo off is the like-for-like comparison.
     let sun_only = match &light {
@@ -108,20 +93,22 @@ fn render(c: &mut Criterion) {
         },
         VisLight::FullyLit { .. } => unreachable!("15m-range is naturally lit"),
     };
-    for spp in [1u32, 4] {
-        group.bench_function(format!("vis-1024-spp{spp}-sun-only"), |b| {
-            b.iter(|| {
-                render_vis(
-                    &scene,
-                    &vis_view,
-                    &sun_only,
-                    &Sampling {
-                        samples_per_pixel: spp,
-                        seed: 1,
-                    },
-                )
-            })
-        });
+    for (suffix, light) in [("", &light), ("-sun-only", &sun_only)] {
+        for spp in [1u32, 4] {
+            group.bench_function(format!("vis-1024-spp{spp}{suffix}"), |b| {
+                b.iter(|| {
+                    render_vis(
+                        &scene,
+                        &vis_view,
+                        light,
+                        &Sampling {
+                            samples_per_pixel: spp,
+                            seed: 1,
+                        },
+                    )
+                })
+            });
+        }
     }
     for spp in [1u32, 4] {
         s.render.samples_per_pixel = spp;
