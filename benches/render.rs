@@ -58,7 +58,7 @@ use vistir::render::cycles::{CyclesJob, cycles_job};
 use vistir::render::frame::{camera_views, earth_light, vis_light};
 use vistir::render::pipeline::{Bands, ScenarioRenderer};
 use vistir::render::trace::{Sampling, Scene};
-use vistir::render::vis::{VisLight, render_vis};
+use vistir::render::vis::render_vis;
 use vistir::scenario::{Scenario, generate_truth};
 
 /// The allocator the `vistir` binary uses (see `src/main.rs`), so that the bench times what the
@@ -78,21 +78,8 @@ fn render(c: &mut Criterion) {
     let mut group = c.benchmark_group("render");
     group.sample_size(10);
     // The job Cycles renders has the Sun alone (it has no light like the Earth's albedo map):
-    // the same frame with the albedo off is the like-for-like comparison.
-    let sun_only = match &light {
-        VisLight::Natural {
-            sun_dir,
-            sun_irradiance_w_m2,
-            sun_angular_radius_rad,
-            ..
-        } => VisLight::Natural {
-            sun_dir: *sun_dir,
-            sun_irradiance_w_m2: *sun_irradiance_w_m2,
-            sun_angular_radius_rad: *sun_angular_radius_rad,
-            earth: None,
-        },
-        VisLight::FullyLit { .. } => unreachable!("15m-range is naturally lit"),
-    };
+    // the same frame without the Earth's light is the like-for-like comparison.
+    let sun_only = vis_light(&s, frame, &earth, None);
     for (suffix, light) in [("", &light), ("-sun-only", &sun_only)] {
         for spp in [1u32, 4] {
             group.bench_function(format!("vis-1024-spp{spp}{suffix}"), |b| {
