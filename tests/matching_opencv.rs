@@ -98,7 +98,7 @@ mod oracle {
             .filter_map(|pair| {
                 let best = pair.get(0).ok()?;
                 match pair.get(1) {
-                    // (OpenCV's distances are finite, so this is its `best < ratio·second` rejected.)
+                    // OpenCV keeps `best < ratio·second`; its distances are finite, so `>=` rejects.
                     Ok(second) if best.distance >= ratio * second.distance => None,
                     _ => Some(from_dmatch(&best)),
                 }
