@@ -16,9 +16,19 @@
 //! points in `tests::clear_is_never_said_of_a_shadowed_point`). Neighbouring points are mostly
 //! shadowed by the same triangle, so the caller's last blocker is tried first
 //! (`CellQuery::occluded`; 75.6k of a VIS frame's 99k shadowed queries ended there, counted
-//! with 384 cells).
+//! with 384 cells). A whole triangle whose lowest point lies above every cell it reaches is lit
+//! without a query per point ([`ShadowGrid::clear_over`]; it spared 43 % of the bench frame's
+//! Sun queries).
+//!
+//! The grid is built in parallel and comes out the same for any number of threads: chunks of
+//! triangles give their footprints and row runs in the mesh's order, and bands of cell rows fill
+//! their own contiguous part of the lists from those runs in that order. Each of a frame's two
+//! grids was built on one thread; on 2 threads the bench frame's render is 0.1–0.4 ms faster in
+//! parallel (six interleaved runs against the same code with the one-thread build, all six
+//! faster), and the gain grows with more threads than grids.
 
 use nalgebra::Vector3;
+use rayon::prelude::*;
 
 use super::bvh::{Ray, Tri};
 use super::mesh::Mesh;
@@ -119,20 +129,82 @@ struct Footprint {
     corners: [(f64, f64); 3],
 }
 
+/// How far off its triangle rounding may put a point computed on it, m
+/// ([`ShadowGrid::clear_over`]): far above the rounding of a camera ray's hit (≈ 1e-15 m at
+/// 10 m).
+pub const ON_TRIANGLE_SLACK_M: f64 = 1e-6;
+
 /// Slack on the distance from a triangle's projection within which cells list it, m: far
 /// above the rounding of the projection (≈ 1e-15 m) and of `f32` ray tests (≈ 1 µm at 10 m).
 const FOOTPRINT_SLACK_M: f64 = 1e-5;
 
 impl Footprint {
-    /// The columns `i0..=i1` of cell row `j` within `reach` (L∞, plus the slack) of the
+    /// The footprint of the triangle with projected corners `c` (`(a, b, w)` each) on grid `g`:
+    /// the cells within `drift` of its bounds (a ray from any of them may reach it).
+    fn new(c: [(f64, f64, f64); 3], g: &Geometry) -> Self {
+        let wmax = c[0].2.max(c[1].2).max(c[2].2);
+        let (u0, u1) = (
+            c[0].0.min(c[1].0).min(c[2].0),
+            c[0].0.max(c[1].0).max(c[2].0),
+        );
+        let (v0, v1) = (
+            c[0].1.min(c[1].1).min(c[2].1),
+            c[0].1.max(c[1].1).max(c[2].1),
+        );
+        let (du1, dv1, dw1) = (c[1].0 - c[0].0, c[1].1 - c[0].1, c[1].2 - c[0].2);
+        let (du2, dv2, dw2) = (c[2].0 - c[0].0, c[2].1 - c[0].1, c[2].2 - c[0].2);
+        let det = du1 * dv2 - du2 * dv1;
+        let plane = (det.abs() > 1e-12 * (du1.abs() + du2.abs() + dv1.abs() + dv2.abs()).powi(2))
+            .then(|| {
+                let gu = (dw1 * dv2 - dw2 * dv1) / det;
+                let gv = (du1 * dw2 - du2 * dw1) / det;
+                (gu, gv, c[0].2 - gu * c[0].0 - gv * c[0].1)
+            });
+        let (origin, cell, drift) = (g.origin, g.cell, g.drift);
+        Self {
+            i0: ((u0 - drift - origin.0) / cell).floor() as usize,
+            i1: (((u1 + drift - origin.0) / cell).floor() as usize).min(g.nx - 1),
+            j0: ((v0 - drift - origin.1) / cell).floor() as usize,
+            j1: (((v1 + drift - origin.1) / cell).floor() as usize).min(g.ny - 1),
+            wmax,
+            plane,
+            corners: c.map(|(a, b, _)| (a, b)),
+        }
+    }
+
+    /// The highest `w` the triangle reaches over cell `(i, j)` widened by `drift` (where a ray
+    /// from the cell may go), rounded up to `f32`: the plane's maximum there is at one of the
+    /// widened cell's corners (and never above the triangle's highest corner), with a hair of
+    /// slack for rounding.
+    fn height_over(&self, i: usize, j: usize, g: &Geometry) -> f32 {
+        let height = match self.plane {
+            Some((gu, gv, h)) => {
+                let span = g.cell + 2.0 * g.drift;
+                let cu = g.origin.0 + i as f64 * g.cell - g.drift;
+                let cv = g.origin.1 + j as f64 * g.cell - g.drift;
+                let hu = if gu > 0.0 { cu + span } else { cu };
+                let hv = if gv > 0.0 { cv + span } else { cv };
+                (gu * hu + gv * hv + h + 1e-9).min(self.wmax)
+            }
+            None => self.wmax,
+        };
+        let mut h32 = height as f32;
+        if (h32 as f64) < height {
+            h32 = h32.next_up();
+        }
+        h32
+    }
+
+    /// The columns `i0..=i1` of cell row `j` within `drift` (L∞, plus the slack) of the
     /// triangle's projection, or `None`: the triangle's extent in `a` over the row's strip of
-    /// `b` widened by `reach`, widened by `reach` in turn.
-    fn row(&self, j: usize, origin: (f64, f64), cell: f64, reach: f64) -> Option<(usize, usize)> {
+    /// `b` widened by `drift`, widened by `drift` in turn.
+    fn row(&self, j: usize, g: &Geometry) -> Option<(usize, usize)> {
         // Too few cells across for the shape to leave any out.
         if self.i1 - self.i0 < 2 || self.j1 - self.j0 < 2 {
             return Some((self.i0, self.i1));
         }
-        let pad = reach + FOOTPRINT_SLACK_M;
+        let (origin, cell) = (g.origin, g.cell);
+        let pad = g.drift + FOOTPRINT_SLACK_M;
         let (lo, hi) = (
             origin.1 + j as f64 * cell - pad,
             origin.1 + (j + 1) as f64 * cell + pad,
@@ -163,6 +235,38 @@ impl Footprint {
     }
 }
 
+/// Where a grid's cells lie: the corner of cell (0, 0), the cells' side, the drift of a ray
+/// across it, m, and the cells across and down.
+struct Geometry {
+    origin: (f64, f64),
+    cell: f64,
+    drift: f64,
+    nx: usize,
+    ny: usize,
+}
+
+/// A footprint's cells on one row: columns `i0..=i1` of row `j`, for footprint `footprint` of
+/// its chunk.
+struct Run {
+    footprint: u32,
+    j: u32,
+    i0: u32,
+    i1: u32,
+}
+
+/// A chunk of triangles' footprints (with their mesh indices) and, per band of cell rows, their
+/// runs on those rows, both in the mesh's order.
+struct ChunkRuns {
+    footprints: Vec<(u32, Footprint)>,
+    runs: Vec<Vec<Run>>,
+}
+
+/// Triangles per parallel chunk of footprints.
+const BUILD_CHUNK: usize = 2048;
+/// Bands of cell rows whose entries are filled in parallel: more than the threads, for the
+/// bands' unequal loads.
+const FILL_BANDS: usize = 8;
+
 impl ShadowGrid {
     /// The grid of `mesh` (with its unit `normals`) for rays towards unit `dir` or anywhere
     /// within `cone_radius` (rad) of it; `margin` is how far below the point a blocker may reach
@@ -178,7 +282,8 @@ impl ShadowGrid {
         let (u, v) = super::perpendicular_pair(&dir);
         let proj: Vec<(f64, f64, f64)> = mesh
             .positions
-            .iter()
+            .par_iter()
+            .with_min_len(4096)
             .map(|p| {
                 let p = Vector3::new(p[0] as f64, p[1] as f64, p[2] as f64);
                 (p.dot(&u), p.dot(&v), p.dot(&dir))
@@ -206,67 +311,56 @@ impl ShadowGrid {
         let nx = ((hi.0 - origin.0) / cell).ceil() as usize + pad + 1;
         let ny = ((hi.1 - origin.1) / cell).ceil() as usize + pad + 1;
         let blocking = cone_radius.sin() + 1e-9;
-        // With back-face culling only triangles turned away from the light can block.
-        let mut footprints: Vec<(u32, Footprint)> = Vec::with_capacity(mesh.triangles.len());
-        footprints.extend(
-            mesh.triangles
-                .iter()
-                .zip(normals)
-                .enumerate()
-                .filter(|(_, (_, n))| n.dot(&dir) < blocking)
-                .map(|(id, (t, _))| {
-                    let c = t.v.map(|k| proj[k as usize]);
-                    let wmax = c[0].2.max(c[1].2).max(c[2].2);
-                    let (u0, u1) = (
-                        c[0].0.min(c[1].0).min(c[2].0),
-                        c[0].0.max(c[1].0).max(c[2].0),
-                    );
-                    let (v0, v1) = (
-                        c[0].1.min(c[1].1).min(c[2].1),
-                        c[0].1.max(c[1].1).max(c[2].1),
-                    );
-                    let (du1, dv1, dw1) = (c[1].0 - c[0].0, c[1].1 - c[0].1, c[1].2 - c[0].2);
-                    let (du2, dv2, dw2) = (c[2].0 - c[0].0, c[2].1 - c[0].1, c[2].2 - c[0].2);
-                    let det = du1 * dv2 - du2 * dv1;
-                    let plane = (det.abs()
-                        > 1e-12 * (du1.abs() + du2.abs() + dv1.abs() + dv2.abs()).powi(2))
-                    .then(|| {
-                        let gu = (dw1 * dv2 - dw2 * dv1) / det;
-                        let gv = (du1 * dw2 - du2 * dw1) / det;
-                        (gu, gv, c[0].2 - gu * c[0].0 - gv * c[0].1)
-                    });
-                    // The cells within `drift` of the triangle's bounds: a ray from any of them
-                    // may reach it.
-                    let footprint = Footprint {
-                        i0: ((u0 - drift - origin.0) / cell).floor() as usize,
-                        i1: (((u1 + drift - origin.0) / cell).floor() as usize).min(nx - 1),
-                        j0: ((v0 - drift - origin.1) / cell).floor() as usize,
-                        j1: (((v1 + drift - origin.1) / cell).floor() as usize).min(ny - 1),
-                        wmax,
-                        plane,
-                        corners: c.map(|(a, b, _)| (a, b)),
-                    };
-                    (id as u32, footprint)
-                }),
-        );
-        // Each triangle's cells row by row, the counts per cell (as steps where a row's run
-        // starts and ends, summed), offsets, then the entries: each cell lists the triangles
-        // that come within `drift` of it.
-        // (Most footprints span a few rows of cells.)
-        let mut runs: Vec<(u32, u32, u32)> = Vec::with_capacity(4 * footprints.len());
-        let mut run_start = Vec::with_capacity(footprints.len() + 1);
-        let mut steps = vec![0i32; nx * ny + 1];
-        for (_, f) in &footprints {
-            run_start.push(runs.len());
-            for j in f.j0..f.j1 + 1 {
-                if let Some((i0, i1)) = f.row(j, origin, cell, drift) {
-                    runs.push((j as u32, i0 as u32, i1 as u32));
-                    steps[j * nx + i0] += 1;
-                    steps[j * nx + i1 + 1] -= 1;
+        let geometry = Geometry {
+            origin,
+            cell,
+            drift,
+            nx,
+            ny,
+        };
+        // With back-face culling only triangles turned away from the light can block. Chunks of
+        // triangles in parallel, each with its footprints and their row runs of cells (most
+        // footprints span a few rows), kept in the mesh's order.
+        let band_rows = ny.div_ceil(FILL_BANDS);
+        let chunks: Vec<ChunkRuns> = mesh
+            .triangles
+            .par_chunks(BUILD_CHUNK)
+            .zip(normals.par_chunks(BUILD_CHUNK))
+            .enumerate()
+            .map(|(k, (tris, normals))| {
+                let mut footprints = Vec::with_capacity(tris.len());
+                // Each band's runs apart (see the entries below).
+                let mut runs: Vec<Vec<Run>> = (0..ny.div_ceil(band_rows))
+                    .map(|_| Vec::with_capacity(tris.len()))
+                    .collect();
+                for (i, (t, n)) in tris.iter().zip(normals).enumerate() {
+                    if n.dot(&dir) >= blocking {
+                        continue;
+                    }
+                    let f = Footprint::new(t.v.map(|v| proj[v as usize]), &geometry);
+                    for j in f.j0..f.j1 + 1 {
+                        if let Some((i0, i1)) = f.row(j, &geometry) {
+                            runs[j / band_rows].push(Run {
+                                footprint: footprints.len() as u32,
+                                j: j as u32,
+                                i0: i0 as u32,
+                                i1: i1 as u32,
+                            });
+                        }
+                    }
+                    footprints.push(((k * BUILD_CHUNK + i) as u32, f));
                 }
-            }
+                ChunkRuns { footprints, runs }
+            })
+            .collect();
+        // The counts per cell (as steps where a row's run starts and ends, summed), then the
+        // offsets: each cell lists the triangles that come within `drift` of it.
+        let mut steps = vec![0i32; nx * ny + 1];
+        for r in chunks.iter().flat_map(|c| c.runs.iter().flatten()) {
+            let row = r.j as usize * nx;
+            steps[row + r.i0 as usize] += 1;
+            steps[row + r.i1 as usize + 1] -= 1;
         }
-        run_start.push(runs.len());
         let mut start = vec![0u32; nx * ny + 1];
         let (mut count, mut total) = (0i32, 0u32);
         for (slot, step) in start[1..].iter_mut().zip(&steps) {
@@ -274,39 +368,45 @@ impl ShadowGrid {
             total += count as u32;
             *slot = total;
         }
-        let mut fill: Vec<u32> = start[..nx * ny].to_vec();
+        // The entries, in parallel over bands of cell rows: a band's cells, and their entries,
+        // are contiguous, so each task owns its part of both; each takes the runs on its rows
+        // in the mesh's order, so every cell's list is in the mesh's order.
         let mut blockers = vec![(0f32, 0u32); start[nx * ny] as usize];
         let mut top = vec![f32::NEG_INFINITY; nx * ny];
-        let span = cell + 2.0 * drift;
-        for (k, (id, f)) in footprints.iter().enumerate() {
-            for &(j, i0, i1) in &runs[run_start[k]..run_start[k + 1]] {
-                let j = j as usize;
-                for i in i0 as usize..i1 as usize + 1 {
-                    let c = j * nx + i;
-                    // The plane's maximum over the cell widened by `drift` (where a ray from
-                    // the cell may go) is at one of its corners (and never above the triangle's highest corner),
-                    // with a hair of slack for rounding.
-                    let height = match f.plane {
-                        Some((gu, gv, h)) => {
-                            let cu = origin.0 + i as f64 * cell - drift;
-                            let cv = origin.1 + j as f64 * cell - drift;
-                            let hu = if gu > 0.0 { cu + span } else { cu };
-                            let hv = if gv > 0.0 { cv + span } else { cv };
-                            (gu * hu + gv * hv + h + 1e-9).min(f.wmax)
-                        }
-                        None => f.wmax,
-                    };
-                    let mut h32 = height as f32;
-                    if (h32 as f64) < height {
-                        h32 = h32.next_up();
-                    }
-                    let slot = &mut fill[c];
-                    blockers[*slot as usize] = (h32, *id);
-                    *slot += 1;
-                    top[c] = top[c].max(h32);
-                }
-            }
+        let mut parts = Vec::with_capacity(FILL_BANDS);
+        let (mut rest, mut rest_top) = (&mut blockers[..], &mut top[..]);
+        for j0 in (0..ny).step_by(band_rows) {
+            let j1 = (j0 + band_rows).min(ny);
+            let first = start[j0 * nx];
+            let (b, tail) =
+                std::mem::take(&mut rest).split_at_mut((start[j1 * nx] - first) as usize);
+            let (t, tail_top) = std::mem::take(&mut rest_top).split_at_mut((j1 - j0) * nx);
+            (rest, rest_top) = (tail, tail_top);
+            parts.push((parts.len(), j0..j1, first, b, t));
         }
+        parts
+            .into_par_iter()
+            .for_each(|(band, rows, first, blockers, top)| {
+                let base = rows.start * nx;
+                let mut fill: Vec<u32> = start[base..rows.end * nx]
+                    .iter()
+                    .map(|&s| s - first)
+                    .collect();
+                for chunk in &chunks {
+                    for r in &chunk.runs[band] {
+                        let (id, f) = &chunk.footprints[r.footprint as usize];
+                        let j = r.j as usize;
+                        for i in r.i0 as usize..r.i1 as usize + 1 {
+                            let c = j * nx + i - base;
+                            let h32 = f.height_over(i, j, &geometry);
+                            let slot = &mut fill[c];
+                            blockers[*slot as usize] = (h32, *id);
+                            *slot += 1;
+                            top[c] = top[c].max(h32);
+                        }
+                    }
+                }
+            });
         Self {
             dir,
             u,
@@ -329,6 +429,7 @@ impl ShadowGrid {
 
     /// The blockers of `p`'s cell and the height below which they cannot stop a ray from it;
     /// `None` when `p` lies outside the grid.
+    #[inline]
     pub(super) fn query(&self, p: &Vector3<f64>) -> Option<CellQuery<'_>> {
         let (a, b, w) = (p.dot(&self.u), p.dot(&self.v), p.dot(&self.dir));
         let fi = (a - self.origin.0) * self.inv_cell;
@@ -354,6 +455,45 @@ impl ShadowGrid {
     /// triangles must be asked.
     pub fn clear(&self, p: &Vector3<f64>) -> bool {
         self.query(p).is_some_and(|q| q.clear())
+    }
+
+    /// `true` when [`Self::clear`] holds for every point of the triangle with corners `c` and
+    /// for every point within [`ON_TRIANGLE_SLACK_M`] of it (where rounding may put a point
+    /// computed on it): its lowest corner, less the slack, lies above the highest blocker of
+    /// every cell that its projection's bounds, widened by the slack, reach. A point's cell and
+    /// limit come from the same rounded steps as in the grid's query, each monotone, so a point
+    /// of the triangle falls in one of those cells with a limit no lower.
+    pub fn clear_over(&self, c: &[Vector3<f64>; 3]) -> bool {
+        let p = c.map(|q| (q.dot(&self.u), q.dot(&self.v), q.dot(&self.dir)));
+        let s = ON_TRIANGLE_SLACK_M;
+        let lowest = p[0].2.min(p[1].2).min(p[2].2) - s;
+        let (a0, a1) = (
+            p[0].0.min(p[1].0).min(p[2].0) - s,
+            p[0].0.max(p[1].0).max(p[2].0) + s,
+        );
+        let (b0, b1) = (
+            p[0].1.min(p[1].1).min(p[2].1) - s,
+            p[0].1.max(p[1].1).max(p[2].1) + s,
+        );
+        let (fi0, fi1) = (
+            (a0 - self.origin.0) * self.inv_cell,
+            (a1 - self.origin.0) * self.inv_cell,
+        );
+        let (fj0, fj1) = (
+            (b0 - self.origin.1) * self.inv_cell,
+            (b1 - self.origin.1) * self.inv_cell,
+        );
+        // Reaching off the grid, some point may go to the hierarchy: not for this test.
+        if !(fi0 >= 0.0 && fj0 >= 0.0 && fi1 < self.nx as f64 && fj1 < self.ny as f64) {
+            return false;
+        }
+        let limit = lowest - self.margin;
+        let (i0, i1) = (fi0 as usize, fi1 as usize);
+        (fj0 as usize..fj1 as usize + 1).all(|j| {
+            self.top[j * self.nx + i0..j * self.nx + i1 + 1]
+                .iter()
+                .all(|&t| (t as f64) < limit)
+        })
     }
 }
 
@@ -468,5 +608,60 @@ mod tests {
         assert!(shadowed > checked / 10, "the cases must include shadows");
         // None allowed: the same triangles meet the same f32 test.
         assert_eq!(disagree, 0, "the grid and the hierarchy disagree");
+    }
+
+    /// A triangle ruled clear as a whole must hold only points the grid calls clear one by one:
+    /// random Sun directions, hard and disc-sized cones, every triangle that faces the Sun, its
+    /// corners (where a point's cell is decided by rounding) and points drawn on it.
+    #[test]
+    fn a_triangle_ruled_clear_holds_only_clear_points() {
+        let scene = Scene::new(cloudsat());
+        let mesh = &scene.target.mesh;
+        let mut rng = ChaCha8Rng::seed_from_u64(13);
+        let (mut facing, mut ruled, mut points) = (0usize, 0usize, 0usize);
+        for _ in 0..4 {
+            let sun = random_direction(&mut rng);
+            for cone in [0.0, crate::render::vis::SUN_ANGULAR_RADIUS_RAD] {
+                let grid = scene.shadow_grid(&sun, cone);
+                for i in 0..mesh.triangles.len() {
+                    if scene.normal(i).dot(&sun) <= 0.0 {
+                        continue;
+                    }
+                    facing += 1;
+                    let c = mesh.corners(i);
+                    if !grid.clear_over(&c) {
+                        continue;
+                    }
+                    ruled += 1;
+                    let [a, b, d] = c;
+                    let mut check = |p: Vector3<f64>| {
+                        assert!(
+                            grid.clear(&p),
+                            "triangle {i}: ruled clear, but not at {p:?}"
+                        );
+                        points += 1;
+                    };
+                    for p in c {
+                        check(p);
+                    }
+                    for _ in 0..4 {
+                        let (x, y): (f64, f64) = (rng.random(), rng.random());
+                        let (x, y) = if x + y > 1.0 {
+                            (1.0 - x, 1.0 - y)
+                        } else {
+                            (x, y)
+                        };
+                        check(a + (b - a) * x + (d - a) * y);
+                    }
+                }
+            }
+        }
+        println!("{facing} sun-facing triangles: {ruled} ruled clear ({points} points checked)");
+        // Measured: 2,196 of 71,288 (3.1 %): the random directions shadow much of the model.
+        // In the bench's frame the rule spares 43 % of the Sun's queries.
+        assert!(
+            ruled > facing / 50,
+            "the rule must take a share of the triangles"
+        );
     }
 }

@@ -71,6 +71,7 @@ impl Scene {
     /// [`Self::shadowed_with`] for a direction `aim` works out only when `grid` cannot rule the
     /// point lit on its own (a point above all of its cell's blockers is lit whatever the
     /// direction within the grid's cone); the same answer.
+    #[inline]
     pub fn shadowed_aimed(
         &self,
         grid: Option<&super::shadow::ShadowGrid>,

@@ -139,6 +139,11 @@ struct TriangleLight {
     earth: Option<f64>,
     /// Whether the surface faces the albedo direction (and so takes its shadow ray).
     faces_earth: bool,
+    /// Whether the Sun's grid rules every point of the triangle lit ([`ShadowGrid::clear_over`]):
+    /// its samples then skip the grid's query, which would say the same.
+    sun_clear: bool,
+    /// The same of the albedo direction's grid.
+    earth_clear: bool,
 }
 
 impl TriangleLight {
@@ -164,6 +169,8 @@ impl TriangleLight {
             sun_g1: smith_g1(lobe.alpha2, sun_nl),
             earth: earth_l,
             faces_earth,
+            sun_clear: false,
+            earth_clear: false,
         }
     }
 }
@@ -238,7 +245,7 @@ impl VisShadows {
                 sun_angular_radius_rad,
                 earth,
             } => {
-                let ((sun, earth_grid), triangles) = rayon::join(
+                let ((sun, earth_grid), mut triangles) = rayon::join(
                     || {
                         rayon::join(
                             || {
@@ -260,9 +267,25 @@ impl VisShadows {
                                 let seen = scene.normal(t).dot(&(eye - a)) > -1e-9;
                                 seen.then(|| TriangleLight::new(scene, t, sun_dir, earth.as_ref()))
                             })
-                            .collect()
+                            .collect::<Vec<_>>()
                     },
                 );
+                // The triangles each grid rules lit as a whole.
+                if sun.is_some() || earth_grid.is_some() {
+                    triangles
+                        .par_iter_mut()
+                        .enumerate()
+                        .with_min_len(1024)
+                        .for_each(|(i, t)| {
+                            let Some(t) = t else { return };
+                            let corners = scene.target.mesh.corners(i);
+                            t.sun_clear = t.sun_nl > 0.0
+                                && sun.as_ref().is_some_and(|g| g.clear_over(&corners));
+                            t.earth_clear = t.faces_earth
+                                && t.earth.is_some()
+                                && earth_grid.as_ref().is_some_and(|g| g.clear_over(&corners));
+                        });
+                }
                 Self {
                     sun,
                     earth: earth_grid,
@@ -275,6 +298,7 @@ impl VisShadows {
 }
 
 /// Radiance (W/(m²·sr)) leaving a surface point towards the camera.
+#[inline]
 pub fn radiance(
     scene: &Scene,
     light: &VisLight,
@@ -294,9 +318,13 @@ pub fn radiance(
             sun_angular_radius_rad,
             earth,
         } => {
+            let fallback;
             let t = match shadows.triangles.get(hit.triangle) {
-                Some(Some(t)) => *t,
-                _ => TriangleLight::new(scene, hit.triangle, sun_dir, earth.as_ref()),
+                Some(Some(t)) => t,
+                _ => {
+                    fallback = TriangleLight::new(scene, hit.triangle, sun_dir, earth.as_ref());
+                    &fallback
+                }
             };
             let mut l_out = 0.0;
             if *sun_irradiance_w_m2 > 0.0 && t.sun_nl > 0.0 {
@@ -306,7 +334,7 @@ pub fn radiance(
                     Some(cone) => cone.sample(rng),
                     None => Cone::new(sun_dir, *sun_angular_radius_rad).sample(rng),
                 };
-                if !scene.shadowed_aimed(shadows.sun.as_ref(), &hit.point, n, aim) {
+                if t.sun_clear || !scene.shadowed_aimed(shadows.sun.as_ref(), &hit.point, n, aim) {
                     l_out += sun_irradiance_w_m2
                         * t.sun_nl
                         * t.lobe.eval(n, sun_dir, v, t.sun_nl, t.sun_g1);
@@ -317,6 +345,7 @@ pub fn radiance(
                 // it; a surface facing away sees only the cap's edge on its own side, which a ray
                 // through its own body cannot judge, so it counts as unshadowed.
                 if !(t.faces_earth
+                    && !t.earth_clear
                     && scene.shadowed_with(shadows.earth.as_ref(), &hit.point, n, &earth.direction))
                 {
                     l_out += earth_l;
