@@ -15,6 +15,13 @@
 //! pixel no triangle reaches sees nothing whatever its samples). Rows of the image are split into
 //! bands processed in parallel; each band owns its samples. Triangles that reach behind the
 //! camera make the whole frame fall back to ray casting.
+//!
+//! A band keeps its samples' fields in arrays of their own (position, ray, nearest hit), so that
+//! on a CPU with AVX2 a triangle's row is tested four samples at a time without a branch per
+//! sample (`avx2::span`), with the same operations per sample as the scalar code and so the
+//! same hits, bit for bit (`tests::avx2_span_matches_the_scalar_span`). On the bench's VIS
+//! frame, Sun only, 2 threads: 1 spp 16.7–18.9 → 16.1–16.4 ms, 4 spp 44.7–44.8 → 41.8–42.7 ms
+//! (interleaved runs of both builds).
 
 use nalgebra::Vector3;
 use rayon::prelude::*;
@@ -64,13 +71,12 @@ struct Projected {
     edges: [(f64, f64, f64, usize); 3],
 }
 
-/// One sample of a band: its random stream after the jitter, its jittered position, and the
-/// nearest hit so far (distance `t` and triangle, [`NO_HIT`] for none).
+/// One sample of a band: its random stream after the jitter, its ray, and its nearest hit
+/// (distance `t` and triangle, [`NO_HIT`] for none). A band keeps each of these, and the jittered
+/// position, in arrays of their own ([`Band`]), where the edge tests read four samples at a time.
 #[derive(Clone, Copy, Debug)]
 pub(super) struct BandSample {
     pub rng: SampleRng,
-    pub u: f64,
-    pub v: f64,
     /// The ray's direction in the camera, `((u − cx)/fx, (v − cy)/fy, 1)`.
     pub dir: (f64, f64),
     /// The nearest hit's depth along `dir` (its ray distance over `|dir|`).
@@ -255,7 +261,7 @@ impl<'a> Rasterizer<'a> {
         let (x0, _, x1, _) = self.rect;
         let rows = self.band_rows(b);
         let (by, by1) = (rows.start, rows.end);
-        out.samples.clear();
+        out.clear_samples();
         out.spans.clear();
         out.rows.clear();
         out.rows.resize(by1 - by, (usize::MAX, 0, 0));
@@ -310,55 +316,183 @@ impl<'a> Rasterizer<'a> {
         let mut sampler = PixelSampler::new(self.sampling, k.width as usize);
         for (yy, row) in out.rows.iter_mut().enumerate() {
             if row.0 >= row.1 {
-                *row = (0, 0, out.samples.len());
+                *row = (0, 0, out.rngs.len());
                 continue;
             }
-            row.2 = out.samples.len();
+            row.2 = out.rngs.len();
             for x in row.0..row.1 {
                 sampler.pixel(x, by + yy);
                 for s in 0..samples {
                     let (rng, u, v) = sampler.sample(s as u32);
-                    out.samples.push(BandSample {
-                        rng,
-                        u,
-                        v,
-                        dir: ((u - k.cx) / k.fx, (v - k.cy) / k.fy),
-                        t: 0.0,
-                        triangle: NO_HIT,
-                    });
+                    out.rngs.push(rng);
+                    out.us.push(u);
+                    out.vs.push(v);
+                    out.dxs.push((u - k.cx) / k.fx);
+                    out.dys.push((v - k.cy) / k.fy);
+                    out.ts.push(0.0);
+                    out.tris.push(NO_HIT);
                 }
             }
         }
+        #[cfg(target_arch = "x86_64")]
+        let avx2 = std::arch::is_x86_feature_detected!("avx2");
         for &(ti, y, lo, hi) in &out.spans {
             let t = &self.tris[ti as usize];
-            let [(a0, b0, c0), (a1, b1, c1), (a2, b2, c2)] = t.edge_fns;
             let (row_lo, _, row_start) = out.rows[y as usize - by];
             let first = row_start + (lo as usize - row_lo) * samples;
             let last = row_start + (hi as usize + 1 - row_lo) * samples;
-            let (n, d) = (t.n, t.d);
-            for sample in &mut out.samples[first..last] {
-                let (u, v) = (sample.u, sample.v);
-                let e0 = a0 * u + b0 * v + c0;
-                let e1 = a1 * u + b1 * v + c1;
-                let e2 = a2 * u + b2 * v + c2;
-                if e0 < 0.0 || e1 < 0.0 || e2 < 0.0 {
-                    continue;
+            let run = Run {
+                u: &out.us[first..last],
+                v: &out.vs[first..last],
+                dx: &out.dxs[first..last],
+                dy: &out.dys[first..last],
+                t: &mut out.ts[first..last],
+                tri: &mut out.tris[first..last],
+            };
+            #[cfg(target_arch = "x86_64")]
+            if avx2 {
+                // SAFETY: the CPU supports AVX2 (checked above).
+                unsafe { avx2::span(t, run) };
+                continue;
+            }
+            span(t, run);
+        }
+    }
+}
+
+/// A run of a band's samples, one array each: positions, ray directions (camera, z = 1),
+/// nearest depth and triangle so far.
+struct Run<'a> {
+    u: &'a [f64],
+    v: &'a [f64],
+    dx: &'a [f64],
+    dy: &'a [f64],
+    t: &'a mut [f64],
+    tri: &'a mut [u32],
+}
+
+/// Triangle `t` against a run of samples: where a sample passes its edge tests, faces it and
+/// finds it nearer than its hit so far (ties to the lower index, so the order of work does not
+/// matter), `t` becomes its hit. The reference for [`avx2::span`].
+fn span(t: &Projected, run: Run<'_>) {
+    let [(a0, b0, c0), (a1, b1, c1), (a2, b2, c2)] = t.edge_fns;
+    let (n, d) = (t.n, t.d);
+    for k in 0..run.u.len() {
+        let (u, v) = (run.u[k], run.v[k]);
+        let e0 = a0 * u + b0 * v + c0;
+        let e1 = a1 * u + b1 * v + c1;
+        let e2 = a2 * u + b2 * v + c2;
+        if e0 < 0.0 || e1 < 0.0 || e2 < 0.0 {
+            continue;
+        }
+        let nd = n.x * run.dx[k] + n.y * run.dy[k] + n.z;
+        if nd >= 0.0 {
+            continue;
+        }
+        // The depth along the unnormalised direction (the ray distance over |dir|, the same
+        // factor for all of the sample's triangles).
+        let depth = d / nd;
+        let better =
+            run.tri[k] == NO_HIT || depth < run.t[k] || (depth == run.t[k] && t.id < run.tri[k]);
+        if better {
+            run.t[k] = depth;
+            run.tri[k] = t.id;
+        }
+    }
+}
+
+/// [`span`] four samples at a time in AVX2, without a branch per sample (the one on the edge
+/// tests mispredicted about one test in four). Each lane takes the scalar code's operations in
+/// its order (no fused multiply-add), its comparisons as they stand (ordered: false for a NaN),
+/// and the same division, so every sample ends with the same hit, bit for bit.
+#[cfg(target_arch = "x86_64")]
+mod avx2 {
+    use std::arch::x86_64::*;
+
+    use super::{NO_HIT, Projected, Run};
+
+    /// SAFETY (caller): the CPU supports AVX2; the run's arrays have one length.
+    #[target_feature(enable = "avx2")]
+    pub(super) unsafe fn span(t: &Projected, run: Run<'_>) {
+        let len = run.u.len();
+        debug_assert!(
+            [
+                run.v.len(),
+                run.dx.len(),
+                run.dy.len(),
+                run.t.len(),
+                run.tri.len()
+            ]
+            .iter()
+            .all(|&l| l == len)
+        );
+        let edges = t
+            .edge_fns
+            .map(|(a, b, c)| (_mm256_set1_pd(a), _mm256_set1_pd(b), _mm256_set1_pd(c)));
+        let (nx, ny, nz) = (
+            _mm256_set1_pd(t.n.x),
+            _mm256_set1_pd(t.n.y),
+            _mm256_set1_pd(t.n.z),
+        );
+        let d = _mm256_set1_pd(t.d);
+        let id = _mm_set1_epi32(t.id as i32);
+        let no_hit = _mm_set1_epi32(NO_HIT as i32);
+        let zero = _mm256_setzero_pd();
+        let lanes = _mm256_set_epi64x(3, 2, 1, 0);
+        let mut k = 0;
+        while k < len {
+            // All four lanes, or those of a short tail (the others neither read nor written).
+            let mask = _mm256_cmpgt_epi64(_mm256_set1_epi64x((len - k) as i64), lanes);
+            let mask32 = _mm256_castsi256_si128(_mm256_permutevar8x32_epi32(
+                mask,
+                _mm256_set_epi32(7, 7, 7, 7, 6, 4, 2, 0),
+            ));
+            // SAFETY: lane `l` is read and written only when `k + l < len`, within the arrays.
+            unsafe {
+                let u = _mm256_maskload_pd(run.u.as_ptr().add(k), mask);
+                let v = _mm256_maskload_pd(run.v.as_ptr().add(k), mask);
+                let dx = _mm256_maskload_pd(run.dx.as_ptr().add(k), mask);
+                let dy = _mm256_maskload_pd(run.dy.as_ptr().add(k), mask);
+                let best = _mm256_maskload_pd(run.t.as_ptr().add(k), mask);
+                let tri = _mm_maskload_epi32(run.tri.as_ptr().add(k) as *const i32, mask32);
+                // Outside when some edge function is below 0, or the triangle faces away.
+                let mut outside = zero;
+                for &(a, b, c) in &edges {
+                    let e =
+                        _mm256_add_pd(_mm256_add_pd(_mm256_mul_pd(a, u), _mm256_mul_pd(b, v)), c);
+                    outside = _mm256_or_pd(outside, _mm256_cmp_pd::<_CMP_LT_OQ>(e, zero));
                 }
-                let nd = n.x * sample.dir.0 + n.y * sample.dir.1 + n.z;
-                if nd >= 0.0 {
-                    continue;
-                }
-                // The depth along the unnormalised direction (the ray distance over |dir|, the
-                // same factor for all of the sample's triangles).
-                let depth = d / nd;
-                let better = sample.triangle == NO_HIT
-                    || depth < sample.t
-                    || (depth == sample.t && t.id < sample.triangle);
-                if better {
-                    sample.t = depth;
-                    sample.triangle = t.id;
+                let nd = _mm256_add_pd(
+                    _mm256_add_pd(_mm256_mul_pd(nx, dx), _mm256_mul_pd(ny, dy)),
+                    nz,
+                );
+                outside = _mm256_or_pd(outside, _mm256_cmp_pd::<_CMP_GE_OQ>(nd, zero));
+                let depth = _mm256_div_pd(d, nd);
+                // Nearer: no hit yet, or a smaller depth, or the same depth and a lower index
+                // (signed comparison: every index is below 2³¹, and "no hit" is taken apart).
+                let unhit =
+                    _mm256_castsi256_pd(_mm256_cvtepi32_epi64(_mm_cmpeq_epi32(tri, no_hit)));
+                let lower = _mm256_castsi256_pd(_mm256_cvtepi32_epi64(_mm_cmpgt_epi32(tri, id)));
+                let nearer = _mm256_or_pd(
+                    _mm256_or_pd(unhit, _mm256_cmp_pd::<_CMP_LT_OQ>(depth, best)),
+                    _mm256_and_pd(_mm256_cmp_pd::<_CMP_EQ_OQ>(depth, best), lower),
+                );
+                let better = _mm256_andnot_pd(outside, nearer);
+                let better = _mm256_and_pd(better, _mm256_castsi256_pd(mask));
+                if _mm256_movemask_pd(better) != 0 {
+                    _mm256_maskstore_pd(
+                        run.t.as_mut_ptr().add(k),
+                        _mm256_castpd_si256(better),
+                        depth,
+                    );
+                    let better32 = _mm256_castsi256_si128(_mm256_permutevar8x32_epi32(
+                        _mm256_castpd_si256(better),
+                        _mm256_set_epi32(7, 7, 7, 7, 6, 4, 2, 0),
+                    ));
+                    _mm_maskstore_epi32(run.tri.as_mut_ptr().add(k) as *mut i32, better32, id);
                 }
             }
+            k += 4;
         }
     }
 }
@@ -374,21 +508,62 @@ fn floor(x: f64) -> f64 {
 #[derive(Default)]
 pub(super) struct Band {
     /// Per row of the band: its first and one-past-last column that holds samples, and where
-    /// its samples start in `samples`.
+    /// its samples start in the arrays below.
     rows: Vec<(usize, usize, usize)>,
-    /// The samples of each row's columns in order, `samples_per_pixel` each, samples innermost.
-    samples: Vec<BandSample>,
+    /// The samples of each row's columns in order, `samples_per_pixel` each, samples innermost:
+    /// each one's random stream, jittered position, ray direction `((u − cx)/fx, (v − cy)/fy)`,
+    /// and nearest hit (its depth along that direction, and its triangle).
+    rngs: Vec<SampleRng>,
+    us: Vec<f64>,
+    vs: Vec<f64>,
+    dxs: Vec<f64>,
+    dys: Vec<f64>,
+    ts: Vec<f64>,
+    tris: Vec<u32>,
     /// (triangle, row, first and last column) of every triangle's row.
     spans: Vec<(u32, u32, u32, u32)>,
 }
 
+/// The samples of one row of a band, in order.
+#[derive(Clone, Copy)]
+pub(super) struct RowSamples<'a> {
+    band: &'a Band,
+    start: usize,
+}
+
+impl RowSamples<'_> {
+    /// Sample `i` of the row (from its first).
+    #[inline]
+    pub(super) fn get(&self, i: usize) -> BandSample {
+        let (b, k) = (self.band, self.start + i);
+        BandSample {
+            rng: b.rngs[k],
+            dir: (b.dxs[k], b.dys[k]),
+            t: b.ts[k],
+            triangle: b.tris[k],
+        }
+    }
+}
+
 impl Band {
+    fn clear_samples(&mut self) {
+        for v in [
+            &mut self.us,
+            &mut self.vs,
+            &mut self.dxs,
+            &mut self.dys,
+            &mut self.ts,
+        ] {
+            v.clear();
+        }
+        self.rngs.clear();
+        self.tris.clear();
+    }
+
     /// Row `yy` of the band (from its first): its columns `x0..x1` and their samples.
-    pub(super) fn row(&self, yy: usize) -> (std::ops::Range<usize>, &[BandSample]) {
+    pub(super) fn row(&self, yy: usize) -> (std::ops::Range<usize>, RowSamples<'_>) {
         let (x0, x1, start) = self.rows[yy];
-        let n = self.samples.len();
-        let end = self.rows.get(yy + 1).map_or(n, |r| r.2);
-        (x0..x1, &self.samples[start..end])
+        (x0..x1, RowSamples { band: self, start })
     }
 }
 
@@ -417,8 +592,12 @@ pub fn visibility(
             for (yy, slots) in local.chunks_mut(row).enumerate() {
                 let (cols, band_row) = band.row(yy);
                 let first = (cols.start.max(x0) - x0) * samples;
-                for (slot, sample) in slots[first..].iter_mut().zip(band_row) {
-                    *slot = sample.hit();
+                for (i, slot) in slots[first..]
+                    .iter_mut()
+                    .take(cols.len() * samples)
+                    .enumerate()
+                {
+                    *slot = band_row.get(i).hit();
                 }
             }
         });
@@ -427,4 +606,121 @@ pub fn visibility(
         samples,
         hits,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    /// A triangle with random edge functions across the samples' area (so that about half of
+    /// them pass each), a random plane that faces most rays, and a random index.
+    fn random_triangle(rng: &mut ChaCha8Rng) -> Projected {
+        let edge = |rng: &mut ChaCha8Rng| {
+            let (a, b): (f64, f64) = (rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0));
+            (
+                a,
+                b,
+                -(a * rng.random_range(0.0..8.0) + b * rng.random_range(0.0..8.0)),
+            )
+        };
+        Projected {
+            id: rng.random_range(0..1000),
+            bounds: (0.0, 0.0, 8.0, 8.0),
+            n: Vector3::new(
+                rng.random_range(-1.0..1.0),
+                rng.random_range(-1.0..1.0),
+                rng.random_range(-1.0..0.2),
+            ),
+            d: -rng.random_range(0.5..20.0),
+            sgn: 1.0,
+            edge_fns: [edge(rng), edge(rng), edge(rng)],
+            edges: [(f64::INFINITY, 0.0, 0.0, 0); 3],
+        }
+    }
+
+    /// The AVX2 run must leave every sample with the scalar run's hit, bit for bit: random
+    /// triangles, runs of 0 to 11 samples (every length of a short tail), and hits so far of
+    /// none, nearer, farther and exactly as near (where the lower index wins).
+    #[test]
+    fn avx2_span_matches_the_scalar_span() {
+        if !std::arch::is_x86_feature_detected!("avx2") {
+            assert!(
+                !std::env::var("CI").is_ok_and(|v| v == "true"),
+                "CI=true and this machine has no AVX2: the vector path went untested"
+            );
+            println!("skipped: this CPU has no AVX2");
+            return;
+        }
+        let mut rng = ChaCha8Rng::seed_from_u64(21);
+        let (mut samples, mut taken, mut ties) = (0usize, 0usize, 0usize);
+        for _ in 0..20_000 {
+            let t = random_triangle(&mut rng);
+            let len = rng.random_range(0..12);
+            let mut pos = |lo: f64, hi: f64| -> Vec<f64> {
+                (0..len).map(|_| rng.random_range(lo..hi)).collect()
+            };
+            let (u, v, dx, dy) = (pos(0.0, 8.0), pos(0.0, 8.0), pos(-0.3, 0.3), pos(-0.3, 0.3));
+            let (mut depth, mut tri) = (vec![0.0; len], vec![NO_HIT; len]);
+            for k in 0..len {
+                let own = t.d / (t.n.x * dx[k] + t.n.y * dy[k] + t.n.z);
+                match rng.random_range(0..4) {
+                    0 => {}
+                    1 => {
+                        (depth[k], tri[k]) =
+                            (rng.random_range(0.1..30.0), rng.random_range(0..1000))
+                    }
+                    // Exactly as near, from another triangle of lower or higher index.
+                    _ => (depth[k], tri[k]) = (own, rng.random_range(0..1000)),
+                }
+            }
+            let mut want = (depth.clone(), tri.clone());
+            span(
+                &t,
+                Run {
+                    u: &u,
+                    v: &v,
+                    dx: &dx,
+                    dy: &dy,
+                    t: &mut want.0,
+                    tri: &mut want.1,
+                },
+            );
+            let mut got = (depth.clone(), tri.clone());
+            // SAFETY: the CPU supports AVX2 (checked above); the arrays have one length.
+            unsafe {
+                avx2::span(
+                    &t,
+                    Run {
+                        u: &u,
+                        v: &v,
+                        dx: &dx,
+                        dy: &dy,
+                        t: &mut got.0,
+                        tri: &mut got.1,
+                    },
+                )
+            };
+            let bits = |x: &[f64]| x.iter().map(|d| d.to_bits()).collect::<Vec<_>>();
+            assert_eq!(
+                (bits(&got.0), &got.1),
+                (bits(&want.0), &want.1),
+                "triangle {}",
+                t.id
+            );
+            samples += len;
+            taken += want.1.iter().filter(|&&i| i == t.id).count();
+            ties += (0..len)
+                .filter(|&k| {
+                    tri[k] != NO_HIT && depth[k] == want.0[k] && want.1[k] == t.id && tri[k] != t.id
+                })
+                .count();
+        }
+        println!("{samples} samples: {taken} took the triangle, {ties} of them on a tie");
+        assert!(
+            taken > samples / 20 && ties > 100,
+            "the cases must include hits and ties"
+        );
+    }
 }
