@@ -7,22 +7,38 @@
 //! job (same mesh, camera, Sun, resolution and samples, direct light only) and writes the ratio.
 //! The goal: ≥ 10 VIS frames/s at 1 spp, and ≥ 20× Cycles.
 //!
-//! Measured 2026-12-23 on a 2-core AMD EPYC (512 KiB L2 a core; load ≈ 1.8 from the host), five
-//! passes; in each, this bench and Cycles 3.4.1 ran back to back on the same jobs. Times are
-//! criterion's means; Cycles' are medians of its three renders. "Sun only" is the same frame with
-//! the Earth's albedo off: Cycles' job has the Sun alone, so that row is the like-for-like one.
+//! Measured 2026-12-23 (second session) on a 2-core AMD EPYC (512 KiB L2 a core), three passes;
+//! in each, this bench and Cycles 3.4.1 ran back to back on the same jobs. Times are criterion's
+//! medians; Cycles' are medians of its renders. "Sun only" is the same frame with the Earth's
+//! albedo off: Cycles' job has the Sun alone, so that row is the like-for-like one. Cycles is
+//! timed two ways: *warm*, keeping its BVH between renders (`persistent_data`, the renders after
+//! the first), and *cold*, syncing the scene and building the BVH every render (Blender's
+//! default). vistir builds its scene's hierarchy once, outside the timed loop, so warm is the
+//! like-for-like figure; the earlier tables below are cold.
 //!
-//! | VIS 1024², shadow rays | this bench | Sun only | Cycles | Cycles / this | Cycles / Sun only |
-//! |---|---|---|---|---|---|
-//! | 1 spp | 19.6–24.3 ms | 17.3–20.4 ms | 268–322 ms | 13.2 / 12.9 / 16.5 / 13.9 / 15.3× | 15.7 / 15.5 / 17.9 / 17.8 / 16.8× |
-//! | 4 spp | 52.4–61.0 ms | 43.8–55.3 ms | 852–1090 ms | 15.4 / 15.5 / 19.9 / 14.8 / 19.1× | 16.4 / 17.9 / 22.2 / 20.7 / 20.6× |
+//! | VIS 1024², shadow rays | this bench | Sun only | Cycles warm | Cycles cold | Cycles warm / Sun only | cold / Sun only |
+//! |---|---|---|---|---|---|---|
+//! | 1 spp | 18.7–19.5 ms | 15.4 ms | 225–228 ms | 246–250 ms | 14.8 / 14.7 / 14.7× | 16.2 / 16.2 / 16.0× |
+//! | 4 spp | 52.2–53.0 ms | 42.7–43.2 ms | 803–806 ms | 822–842 ms | 18.8 / 18.8 / 18.6× | 19.2 / 19.7 / 19.1× |
 //!
-//! The ≥ 10 frames/s goal holds (≈ 45 frames/s at 1 spp); the ≥ 20× goal does not: it holds only
-//! like for like at 4 spp in three passes of five. The Earth's albedo costs ≈ 18 % of a 1-spp
-//! frame's instructions (valgrind, one thread: 287 M with it, 234 M without): its shadow grid,
-//! one shadow query per Earth-facing sample and the map lookups. Cycles ran ≈ 40 % slower on
-//! this machine than on the one of 2026-12-14 below, and vistir about as fast, so the ratios are
-//! the machine's as much as the code's.
+//! With the Earth's albedo the ratios are 11.7–12.1× (1 spp) and 15.2–15.4× (4 spp) warm. The ≥ 10
+//! frames/s goal holds (≈ 50 frames/s at 1 spp); the ≥ 20× goal does not, like for like, at
+//! either sample count. Before this session's changes, one pass on the same machine measured
+//! 15.8 and 44.4 ms (Sun only) against Cycles' cold 252 and 830 ms.
+//!
+//! This session's changes (7f66b14; all bit-identical) cut the instructions of a frame by 6 %
+//! (valgrind, one thread: 237.7 M → 221.9 M Sun only, 290.7 M → 276.1 M with the albedo), and
+//! its time by only ≈ 1 %: they were calls and copies that the core overlapped. Two attempts
+//! that cut mispredicted branches but added instructions were slower and are not kept: the
+//! shadow lists' Möller–Trumbore test four triangles at a time without early exits (the lanes
+//! gathered from the triangle array: +11 % instructions, ≈ 0.8 ms slower), and the rasteriser's
+//! edge tests four samples at a time with branch-free updates (+10 %, ≈ 1.2 ms slower). Nor
+//! did 8-row bands (the band's samples inside the 512 KiB L2) or 128 and 256 shadow-grid cells
+//! help. Valgrind's branch model counts ≈ 750k mispredicted branches a frame, a quarter of them
+//! the rasteriser's edge tests and another quarter the shadow lists' triangle tests; and,
+//! counted from the code paths, ≈ 1.4 M divisions and 0.7 M square roots a frame share one
+//! divider. What is left to try is real vector code with the data laid out for it: the samples'
+//! positions and the blockers' triangles in lanes, not gathered.
 //!
 //! 2026-12-14 (second session), another 2-core machine, three passes with a2c62c3 ("before",
 //! from its own worktree), this bench and Cycles 3.4.1 back to back:
@@ -146,6 +162,21 @@ fn write_cycles_jobs(
         std::fs::write(
             dir.join(format!("job_spp{spp}.json")),
             serde_json::to_string_pretty(&job).unwrap(),
+        )
+        .unwrap();
+        // The same job with Cycles keeping its BVH between renders, as vistir keeps its own
+        // between frames (the scene is built once, outside the timed loop): the repeats after
+        // the first are the like-for-like timing.
+        let mut warm = job.clone();
+        warm["persistent_data"] = true.into();
+        warm["repeat"] = 4.into();
+        warm["output"] = dir
+            .join(format!("spp{spp}_warm.f32"))
+            .to_string_lossy()
+            .into();
+        std::fs::write(
+            dir.join(format!("job_spp{spp}_warm.json")),
+            serde_json::to_string_pretty(&warm).unwrap(),
         )
         .unwrap();
     }

@@ -72,6 +72,7 @@ JOB_FIELDS = {
     "max_bounces": (False, 0),
     "output": (True, None),
     "repeat": (False, 1),
+    "persistent_data": (False, False),
 }
 
 # Cycles' pixel filters; the width is the filter's full support in pixels.
@@ -235,6 +236,10 @@ def validate_job(job):
     if out["max_bounces"] > 1024:
         raise JobError("max_bounces", "must be <= 1024")
     out["repeat"] = _integer(job, "repeat", 1)
+    pd = job["persistent_data"]
+    if not isinstance(pd, bool):
+        raise JobError("persistent_data", f"must be true or false, got {pd!r}")
+    out["persistent_data"] = pd
     # output
     o = job["output"]
     if not isinstance(o, str) or not o or not os.path.isabs(o):
@@ -504,7 +509,10 @@ def build_scene(bpy, job, log):
     r.use_motion_blur = False
     r.use_compositing = False
     r.use_sequencer = False
-    r.use_persistent_data = False
+    # Off by default: every repeat syncs the scene and builds the BVH again, as Blender does
+    # by default. On, repeats after the first keep the BVH (the mesh does not move), as vistir
+    # keeps its own between frames: the like-for-like timing of frames of one scene.
+    r.use_persistent_data = job["persistent_data"]
     r.film_transparent = False
     r.dither_intensity = 0.0
     r.threads_mode = "FIXED"
@@ -672,6 +680,7 @@ def render(job, log):
         "width": job["width"],
         "height": job["height"],
         "repeat": job["repeat"],
+        "persistent_data": scene.render.use_persistent_data,
         "render_wall_s": times,
         "scene_build_s": meta["scene_build_s"],
         "obj_import_s": meta["obj_import_s"],

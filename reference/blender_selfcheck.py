@@ -585,6 +585,7 @@ def check_errors(rn):
         ("bad material", dict(good, materials={"ground": {"diffuse": 1.5}}), "'materials.ground.diffuse'"),
         ("bad filter", dict(good, pixel_filter="mitchell"), "'pixel_filter'"),
         ("samples 0", dict(good, samples=0), "'samples'"),
+        ("persistent_data not a bool", dict(good, persistent_data=1), "'persistent_data'"),
     ]
     bad = []
     for label, job, needle in cases:
