@@ -89,8 +89,10 @@ struct Node {
     count: u32,
 }
 
-/// A triangle laid out for the intersection test: `a`, `b − a`, `c − a`.
+/// A triangle laid out for the intersection test: `a`, `b − a`, `c − a` (nine `f32` in this
+/// order, which [`super::shadow`]'s four-lane test loads as three 16-byte rows).
 #[derive(Clone, Copy, Debug)]
+#[repr(C)]
 pub(super) struct Tri {
     a: [f32; 3],
     e1: [f32; 3],
@@ -106,6 +108,12 @@ impl Tri {
             e1: sub(b, a),
             e2: sub(c, a),
         }
+    }
+
+    /// `e2`'s last coordinate (the one value of the nine outside the two 16-byte rows).
+    #[inline]
+    pub(super) fn e2z(&self) -> f32 {
+        self.e2[2]
     }
 
     /// Möller–Trumbore, front faces only: `(t, u, v)` of a hit with `t` in `(t_min, t_max)`.

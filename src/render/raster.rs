@@ -527,21 +527,27 @@ pub(super) struct Band {
 /// The samples of one row of a band, in order.
 #[derive(Clone, Copy)]
 pub(super) struct RowSamples<'a> {
-    band: &'a Band,
-    start: usize,
+    rng: &'a [SampleRng],
+    dx: &'a [f64],
+    dy: &'a [f64],
+    t: &'a [f64],
+    tri: &'a [u32],
 }
 
-impl RowSamples<'_> {
-    /// Sample `i` of the row (from its first).
+impl<'a> RowSamples<'a> {
+    /// The row's samples in order.
     #[inline]
-    pub(super) fn get(&self, i: usize) -> BandSample {
-        let (b, k) = (self.band, self.start + i);
-        BandSample {
-            rng: b.rngs[k],
-            dir: (b.dxs[k], b.dys[k]),
-            t: b.ts[k],
-            triangle: b.tris[k],
-        }
+    pub(super) fn iter(self) -> impl Iterator<Item = BandSample> + 'a {
+        self.rng
+            .iter()
+            .zip(self.dx.iter().zip(self.dy))
+            .zip(self.t.iter().zip(self.tri))
+            .map(|((&rng, (&dx, &dy)), (&t, &triangle))| BandSample {
+                rng,
+                dir: (dx, dy),
+                t,
+                triangle,
+            })
     }
 }
 
@@ -563,7 +569,15 @@ impl Band {
     /// Row `yy` of the band (from its first): its columns `x0..x1` and their samples.
     pub(super) fn row(&self, yy: usize) -> (std::ops::Range<usize>, RowSamples<'_>) {
         let (x0, x1, start) = self.rows[yy];
-        (x0..x1, RowSamples { band: self, start })
+        let end = self.rows.get(yy + 1).map_or(self.rngs.len(), |r| r.2);
+        let samples = RowSamples {
+            rng: &self.rngs[start..end],
+            dx: &self.dxs[start..end],
+            dy: &self.dys[start..end],
+            t: &self.ts[start..end],
+            tri: &self.tris[start..end],
+        };
+        (x0..x1, samples)
     }
 }
 
@@ -592,12 +606,8 @@ pub fn visibility(
             for (yy, slots) in local.chunks_mut(row).enumerate() {
                 let (cols, band_row) = band.row(yy);
                 let first = (cols.start.max(x0) - x0) * samples;
-                for (i, slot) in slots[first..]
-                    .iter_mut()
-                    .take(cols.len() * samples)
-                    .enumerate()
-                {
-                    *slot = band_row.get(i).hit();
+                for (slot, sample) in slots[first..].iter_mut().zip(band_row.iter()) {
+                    *slot = sample.hit();
                 }
             }
         });

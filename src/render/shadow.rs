@@ -18,7 +18,10 @@
 //! (`CellQuery::occluded`; 75.6k of a VIS frame's 99k shadowed queries ended there, counted
 //! with 384 cells). A whole triangle whose lowest point lies above every cell it reaches is lit
 //! without a query per point ([`ShadowGrid::clear_over`]; it spared 43 % of the bench frame's
-//! Sun queries).
+//! Sun queries). On x86-64 the listed triangles that reach above the point are tested four at a
+//! time in SSE (`sse::hits`), lane by lane the scalar test's operations, so the same answers
+//! (`tests::four_lane_test_answers_as_the_scalar_test`) without its early exits' mispredicted
+//! branches.
 //!
 //! The grid is built in parallel and comes out the same for any number of threads: chunks of
 //! triangles give their footprints and row runs in the mesh's order, and bands of cell rows fill
@@ -102,6 +105,37 @@ impl CellQuery<'_> {
         if (limit as f64) < self.limit {
             limit = limit.next_up();
         }
+        #[cfg(target_arch = "x86_64")]
+        {
+            // The triangles that reach above the point, four at a time in SSE, in the list's
+            // order: the first that meets the ray is the one a scan one by one stops at.
+            let mut batch = [0u32; 4];
+            let mut n = 0;
+            for &(h, id) in self.list {
+                if h >= limit {
+                    batch[n] = id;
+                    n += 1;
+                    if n == 4 {
+                        if let Some(k) = sse::first_hit(ray, tris, &batch) {
+                            *last = batch[k];
+                            return true;
+                        }
+                        n = 0;
+                    }
+                }
+            }
+            match batch[..n]
+                .iter()
+                .find(|&&id| tris[id as usize].intersect(ray, ray.t_max).is_some())
+            {
+                Some(&id) => {
+                    *last = id;
+                    true
+                }
+                None => false,
+            }
+        }
+        #[cfg(not(target_arch = "x86_64"))]
         match self
             .list
             .iter()
@@ -113,6 +147,101 @@ impl CellQuery<'_> {
             }
             None => false,
         }
+    }
+}
+
+/// [`Tri::intersect`] of one ray against four triangles at once in SSE (x86-64's baseline, so
+/// no runtime check): each lane takes the scalar test's operations in its order, and its exits
+/// as they stand (so a NaN goes the same way), without the early exits whose branches
+/// mispredicted often in the shadow lists. The four triangles' nine values are loaded as three
+/// 16-byte rows each and transposed into lanes.
+#[cfg(target_arch = "x86_64")]
+mod sse {
+    use std::arch::x86_64::*;
+
+    use super::super::bvh::{Ray, Tri};
+
+    /// The lowest `k` with `tris[batch[k]]` met by `ray`, if any.
+    #[inline]
+    pub(super) fn first_hit(ray: &Ray, tris: &[Tri], batch: &[u32; 4]) -> Option<usize> {
+        let bits = hit_bits(ray, tris, batch);
+        (bits != 0).then(|| bits.trailing_zeros() as usize)
+    }
+
+    /// Bit `k` set when `ray` meets `tris[batch[k]]`.
+    #[inline]
+    pub(super) fn hit_bits(ray: &Ray, tris: &[Tri], batch: &[u32; 4]) -> i32 {
+        let t = batch.map(|id| &tris[id as usize]);
+        // SAFETY: SSE is part of x86-64; each load reads 16 bytes at offset 0 or 16 of a
+        // 36-byte `#[repr(C)]` `Tri` (nine f32: a, e1, e2), within it.
+        unsafe { hits(ray, t) }
+    }
+
+    /// A bit per lane: whether `ray` meets `t[k]`.
+    ///
+    /// SAFETY (caller): none beyond SSE, which x86-64 has.
+    #[inline]
+    #[target_feature(enable = "sse")]
+    unsafe fn hits(ray: &Ray, t: [&Tri; 4]) -> i32 {
+        let base = t.map(|t| t as *const Tri as *const f32);
+        // Rows (a.x, a.y, a.z, e1.x), (e1.y, e1.z, e2.x, e2.y) and e2.z of each triangle.
+        // SAFETY: within each 36-byte triangle (see the caller).
+        let (mut r0, mut r1, mut r2, mut r3) = unsafe {
+            (
+                _mm_loadu_ps(base[0]),
+                _mm_loadu_ps(base[1]),
+                _mm_loadu_ps(base[2]),
+                _mm_loadu_ps(base[3]),
+            )
+        };
+        _MM_TRANSPOSE4_PS(&mut r0, &mut r1, &mut r2, &mut r3);
+        let (ax, ay, az, e1x) = (r0, r1, r2, r3);
+        // SAFETY: as above, at offset 16.
+        let (mut r0, mut r1, mut r2, mut r3) = unsafe {
+            (
+                _mm_loadu_ps(base[0].add(4)),
+                _mm_loadu_ps(base[1].add(4)),
+                _mm_loadu_ps(base[2].add(4)),
+                _mm_loadu_ps(base[3].add(4)),
+            )
+        };
+        _MM_TRANSPOSE4_PS(&mut r0, &mut r1, &mut r2, &mut r3);
+        let (e1y, e1z, e2x, e2y) = (r0, r1, r2, r3);
+        let e2z = _mm_set_ps(t[3].e2z(), t[2].e2z(), t[1].e2z(), t[0].e2z());
+        let [dx, dy, dz] = ray.dir.map(|x| _mm_set1_ps(x));
+        let [ox, oy, oz] = ray.origin.map(|x| _mm_set1_ps(x));
+        let (mul, sub, add) = (_mm_mul_ps, _mm_sub_ps, _mm_add_ps);
+        // p = d × e2, det = e1·p, s = o − a, u = s·p, q = s × e1, v = d·q, t = e2·q · (1/det),
+        // each sum and product in the scalar test's order.
+        let px = sub(mul(dy, e2z), mul(dz, e2y));
+        let py = sub(mul(dz, e2x), mul(dx, e2z));
+        let pz = sub(mul(dx, e2y), mul(dy, e2x));
+        let det = add(add(mul(e1x, px), mul(e1y, py)), mul(e1z, pz));
+        let (sx, sy, sz) = (sub(ox, ax), sub(oy, ay), sub(oz, az));
+        let u = add(add(mul(sx, px), mul(sy, py)), mul(sz, pz));
+        let qx = sub(mul(sy, e1z), mul(sz, e1y));
+        let qy = sub(mul(sz, e1x), mul(sx, e1z));
+        let qz = sub(mul(sx, e1y), mul(sy, e1x));
+        let v = add(add(mul(dx, qx), mul(dy, qy)), mul(dz, qz));
+        let tt = mul(
+            add(add(mul(e2x, qx), mul(e2y, qy)), mul(e2z, qz)),
+            _mm_div_ps(_mm_set1_ps(1.0), det),
+        );
+        let zero = _mm_setzero_ps();
+        // The scalar exits: det ≤ 0, u < 0, u > det, v < 0, u + v > det (ordered comparisons,
+        // false for a NaN, as there).
+        let missed = _mm_or_ps(
+            _mm_or_ps(_mm_cmple_ps(det, zero), _mm_cmplt_ps(u, zero)),
+            _mm_or_ps(
+                _mm_or_ps(_mm_cmpgt_ps(u, det), _mm_cmplt_ps(v, zero)),
+                _mm_cmpgt_ps(add(u, v), det),
+            ),
+        );
+        let inside = _mm_and_ps(
+            _mm_cmpgt_ps(tt, _mm_set1_ps(ray.t_min)),
+            _mm_cmplt_ps(tt, _mm_set1_ps(ray.t_max)),
+        );
+        _mm_movemask_ps(_mm_andnot_ps(missed, inside))
     }
 }
 
@@ -663,5 +792,54 @@ mod tests {
             ruled > facing / 50,
             "the rule must take a share of the triangles"
         );
+    }
+
+    /// The four-lane test must say of each triangle what the scalar test says: random rays
+    /// against random triangles of the model (front and back faces, near and far), batches
+    /// drawn so that some lanes repeat a triangle.
+    #[cfg(target_arch = "x86_64")]
+    #[test]
+    fn four_lane_test_answers_as_the_scalar_test() {
+        use crate::render::bvh::{Ray, Tri};
+        let scene = Scene::new(cloudsat());
+        let mesh = &scene.target.mesh;
+        let tris: Vec<Tri> = (0..mesh.triangles.len())
+            .map(|i| Tri::new(mesh, i))
+            .collect();
+        let mut rng = ChaCha8Rng::seed_from_u64(14);
+        let (mut lanes, mut hits) = (0usize, 0usize);
+        for _ in 0..20_000 {
+            // A ray from near a random triangle towards near another: many hits, many near misses.
+            let (i, j) = (
+                rng.random_range(0..tris.len()),
+                rng.random_range(0..tris.len()),
+            );
+            let [a, ..] = mesh.corners(i);
+            let [b, c, d] = mesh.corners(j);
+            let (x, y): (f64, f64) = (rng.random_range(-0.1..1.1), rng.random_range(-0.1..1.1));
+            let to = b + (c - b) * x + (d - b) * y;
+            let dir = (to - a).normalize();
+            let ray = Ray {
+                origin: [a.x as f32, a.y as f32, a.z as f32],
+                dir: [dir.x as f32, dir.y as f32, dir.z as f32],
+                t_min: 0.0,
+                t_max: f32::INFINITY,
+            };
+            let batch: [u32; 4] = std::array::from_fn(|k| match k {
+                0 => j as u32,
+                _ if rng.random_range(0..4) == 0 => j as u32,
+                _ => rng.random_range(0..tris.len() as u32),
+            });
+            let want = batch.map(|id| tris[id as usize].intersect(&ray, ray.t_max).is_some());
+            let bits = super::sse::hit_bits(&ray, &tris, &batch);
+            let got: [bool; 4] = std::array::from_fn(|k| bits & (1 << k) != 0);
+            assert_eq!(got, want, "batch {batch:?}, ray {ray:?}");
+            let first = super::sse::first_hit(&ray, &tris, &batch);
+            assert_eq!(first, want.iter().position(|&h| h));
+            lanes += 4;
+            hits += want.iter().filter(|&&h| h).count();
+        }
+        println!("{lanes} lanes, {hits} hits");
+        assert!(hits > lanes / 20, "the cases must include hits");
     }
 }

@@ -535,10 +535,10 @@ impl<'a> FrameSetup<'a> {
                         raster.band(b, band);
                         for yy in 0..raster.band_rows(b).len() {
                             let (cols, samples) = band.row(yy);
-                            for (px, x) in cols.enumerate() {
+                            let mut samples = samples.iter();
+                            for x in cols {
                                 let (mut sum, mut hits) = (0f64, 0u32);
-                                for s in px * n as usize..(px + 1) * n as usize {
-                                    let sample = samples.get(s);
+                                for sample in samples.by_ref().take(n as usize) {
                                     if let Some((depth, tri)) = sample.hit_depth() {
                                         let (dx, dy) = sample.dir;
                                         let mut rng = sample.rng;
