@@ -7,38 +7,49 @@
 //! job (same mesh, camera, Sun, resolution and samples, direct light only) and writes the ratio.
 //! The goal: ≥ 10 VIS frames/s at 1 spp, and ≥ 20× Cycles.
 //!
-//! Measured 2026-12-23 (second session) on a 2-core AMD EPYC (512 KiB L2 a core), three passes;
-//! in each, this bench and Cycles 3.4.1 ran back to back on the same jobs. Times are criterion's
-//! medians; Cycles' are medians of its renders. "Sun only" is the same frame with the Earth's
-//! albedo off: Cycles' job has the Sun alone, so that row is the like-for-like one. Cycles is
-//! timed two ways: *warm*, keeping its BVH between renders (`persistent_data`, the renders after
-//! the first), and *cold*, syncing the scene and building the BVH every render (Blender's
-//! default). vistir builds its scene's hierarchy once, outside the timed loop, so warm is the
-//! like-for-like figure; the earlier tables below are cold.
+//! Measured 2026-12-23 (second session) on a 2-core AMD EPYC (512 KiB L2 a core). In each pass
+//! this bench and Cycles 3.4.1 ran back to back on the same jobs. Times are criterion's medians;
+//! Cycles' are medians of its renders. "Sun only" is the same frame with the Earth's albedo off:
+//! Cycles' job has the Sun alone, so that row is the like-for-like one. Cycles is timed two
+//! ways: *warm*, keeping its BVH between renders (`persistent_data`, the renders after the
+//! first), and *cold*, syncing the scene and building the BVH every render (Blender's default).
+//! vistir builds its scene's hierarchy once, outside the timed loop, so warm is the like-for-like
+//! figure; the earlier tables below are cold.
+//!
+//! At c5a11d0 (the rasteriser's edge tests and the shadow lists' triangle tests in vector code),
+//! three passes on a host that had turned noisy (Cycles' 1-spp renders took 228–380 ms):
+//!
+//! | VIS 1024², shadow rays | this bench | Sun only | Cycles warm | Cycles cold | Cycles warm / Sun only | cold / Sun only |
+//! |---|---|---|---|---|---|---|
+//! | 1 spp | 19.0–20.4 ms | 14.7–15.7 ms | 229–254 ms | 261–301 ms | 15.6 / 17.3 / 14.6× | 19.8 / 19.9 / 16.7× |
+//! | 4 spp | 49.6–57.6 ms | 40.9–43.1 ms | 811–886 ms | 919–977 ms | 21.4 / 19.4 / 20.5× | 23.9 / 22.0 / 22.3× |
+//!
+//! At 7f66b14 (before the vector code), three passes on a quiet host:
 //!
 //! | VIS 1024², shadow rays | this bench | Sun only | Cycles warm | Cycles cold | Cycles warm / Sun only | cold / Sun only |
 //! |---|---|---|---|---|---|---|
 //! | 1 spp | 18.7–19.5 ms | 15.4 ms | 225–228 ms | 246–250 ms | 14.8 / 14.7 / 14.7× | 16.2 / 16.2 / 16.0× |
 //! | 4 spp | 52.2–53.0 ms | 42.7–43.2 ms | 803–806 ms | 822–842 ms | 18.8 / 18.8 / 18.6× | 19.2 / 19.7 / 19.1× |
 //!
-//! With the Earth's albedo the ratios are 11.7–12.1× (1 spp) and 15.2–15.4× (4 spp) warm. The ≥ 10
-//! frames/s goal holds (≈ 50 frames/s at 1 spp); the ≥ 20× goal does not, like for like, at
-//! either sample count. Before this session's changes, one pass on the same machine measured
-//! 15.8 and 44.4 ms (Sun only) against Cycles' cold 252 and 830 ms.
+//! With the Earth's albedo the warm ratios were 11.6–13.3× (1 spp) and 15.4–17.7× (4 spp). The
+//! ≥ 10 frames/s goal holds (≈ 50 frames/s at 1 spp). The ≥ 20× goal, like for like (warm, Sun
+//! only): held at 4 spp in two passes of three, on the noisy host, where Cycles slowed more than
+//! vistir; not at 1 spp. Before this session's changes one pass on the quiet host measured
+//! 15.8 and 44.4 ms (Sun only) against Cycles' cold 252 and 830 ms. Interleaved runs of both
+//! builds (a profiling harness, Sun only, 2 threads) put the vector code's gain at 0.5–1 ms at
+//! 1 spp and 2–4 ms at 4 spp.
 //!
-//! This session's changes (7f66b14; all bit-identical) cut the instructions of a frame by 6 %
-//! (valgrind, one thread: 237.7 M → 221.9 M Sun only, 290.7 M → 276.1 M with the albedo), and
-//! its time by only ≈ 1 %: they were calls and copies that the core overlapped. Two attempts
-//! that cut mispredicted branches but added instructions were slower and are not kept: the
-//! shadow lists' Möller–Trumbore test four triangles at a time without early exits (the lanes
-//! gathered from the triangle array: +11 % instructions, ≈ 0.8 ms slower), and the rasteriser's
-//! edge tests four samples at a time with branch-free updates (+10 %, ≈ 1.2 ms slower). Nor
-//! did 8-row bands (the band's samples inside the 512 KiB L2) or 128 and 256 shadow-grid cells
-//! help. Valgrind's branch model counts ≈ 750k mispredicted branches a frame, a quarter of them
-//! the rasteriser's edge tests and another quarter the shadow lists' triangle tests; and,
-//! counted from the code paths, ≈ 1.4 M divisions and 0.7 M square roots a frame share one
-//! divider. What is left to try is real vector code with the data laid out for it: the samples'
-//! positions and the blockers' triangles in lanes, not gathered.
+//! Instructions a frame (valgrind, one thread): 237.7 M → 230.0 M Sun only, 290.7 M → 285.4 M
+//! with the albedo; mispredicted branches (valgrind's model) 778k → 501k a frame. The scalar
+//! changes of 7f66b14 cut the instructions by 6 % but the time by ≈ 1 %: calls and copies that
+//! the core overlapped. The frame's time follows its mispredicted branches and its divisions
+//! more than its instruction count: the vector code added instructions and saved time. Tried
+//! and not kept: the shadow test four triangles at a time written for the compiler to
+//! vectorise, lanes gathered value by value (+11 % instructions, ≈ 0.8 ms slower); the edge
+//! tests four samples at a time as compiler-vectorised selects (+10 %, ≈ 1.2 ms slower); 8-row
+//! bands (a band's samples inside the 512 KiB L2); 128 and 256 shadow-grid cells. Left to try:
+//! the shading (`radiance`, the camera ray's normalisation) is scalar, with three square roots
+//! and two divisions a specular sample, and a sample's stream takes up to four 64-bit hashes.
 //!
 //! 2026-12-14 (second session), another 2-core machine, three passes with a2c62c3 ("before",
 //! from its own worktree), this bench and Cycles 3.4.1 back to back:
