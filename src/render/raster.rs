@@ -685,33 +685,26 @@ mod tests {
                     _ => (depth[k], tri[k]) = (own, rng.random_range(0..1000)),
                 }
             }
-            let mut want = (depth.clone(), tri.clone());
-            span(
-                &t,
-                Run {
+            // The hits after the scalar run or after the AVX2 run, from the same start.
+            let after = |vector: bool| -> (Vec<f64>, Vec<u32>) {
+                let (mut t_out, mut tri_out) = (depth.clone(), tri.clone());
+                let run = Run {
                     u: &u,
                     v: &v,
                     dx: &dx,
                     dy: &dy,
-                    t: &mut want.0,
-                    tri: &mut want.1,
-                },
-            );
-            let mut got = (depth.clone(), tri.clone());
-            // SAFETY: the CPU supports AVX2 (checked above); the arrays have one length.
-            unsafe {
-                avx2::span(
-                    &t,
-                    Run {
-                        u: &u,
-                        v: &v,
-                        dx: &dx,
-                        dy: &dy,
-                        t: &mut got.0,
-                        tri: &mut got.1,
-                    },
-                )
+                    t: &mut t_out,
+                    tri: &mut tri_out,
+                };
+                if vector {
+                    // SAFETY: the CPU supports AVX2 (checked above); the arrays have one length.
+                    unsafe { avx2::span(&t, run) }
+                } else {
+                    span(&t, run)
+                }
+                (t_out, tri_out)
             };
+            let (want, got) = (after(false), after(true));
             let bits = |x: &[f64]| x.iter().map(|d| d.to_bits()).collect::<Vec<_>>();
             assert_eq!(
                 (bits(&got.0), &got.1),
