@@ -411,6 +411,16 @@ mod avx2 {
 
     use super::{NO_HIT, Projected, Run};
 
+    /// A mask of four 64-bit lanes as a mask of four 32-bit lanes (for the triangle indices).
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    fn low_halves(mask: __m256i) -> __m128i {
+        _mm256_castsi256_si128(_mm256_permutevar8x32_epi32(
+            mask,
+            _mm256_set_epi32(7, 7, 7, 7, 6, 4, 2, 0),
+        ))
+    }
+
     /// SAFETY (caller): the CPU supports AVX2; the run's arrays have one length.
     #[target_feature(enable = "avx2")]
     pub(super) unsafe fn span(t: &Projected, run: Run<'_>) {
@@ -443,10 +453,7 @@ mod avx2 {
         while k < len {
             // All four lanes, or those of a short tail (the others neither read nor written).
             let mask = _mm256_cmpgt_epi64(_mm256_set1_epi64x((len - k) as i64), lanes);
-            let mask32 = _mm256_castsi256_si128(_mm256_permutevar8x32_epi32(
-                mask,
-                _mm256_set_epi32(7, 7, 7, 7, 6, 4, 2, 0),
-            ));
+            let mask32 = low_halves(mask);
             // SAFETY: lane `l` is read and written only when `k + l < len`, within the arrays.
             unsafe {
                 let u = _mm256_maskload_pd(run.u.as_ptr().add(k), mask);
@@ -485,10 +492,7 @@ mod avx2 {
                         _mm256_castpd_si256(better),
                         depth,
                     );
-                    let better32 = _mm256_castsi256_si128(_mm256_permutevar8x32_epi32(
-                        _mm256_castpd_si256(better),
-                        _mm256_set_epi32(7, 7, 7, 7, 6, 4, 2, 0),
-                    ));
+                    let better32 = low_halves(_mm256_castpd_si256(better));
                     _mm_maskstore_epi32(run.tri.as_mut_ptr().add(k) as *mut i32, better32, id);
                 }
             }

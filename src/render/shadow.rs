@@ -308,11 +308,10 @@ impl Footprint {
     fn height_over(&self, i: usize, j: usize, g: &Geometry) -> f32 {
         let height = match self.plane {
             Some((gu, gv, h)) => {
-                let span = g.cell + 2.0 * g.drift;
                 let cu = g.origin.0 + i as f64 * g.cell - g.drift;
                 let cv = g.origin.1 + j as f64 * g.cell - g.drift;
-                let hu = if gu > 0.0 { cu + span } else { cu };
-                let hv = if gv > 0.0 { cv + span } else { cv };
+                let hu = if gu > 0.0 { cu + g.span } else { cu };
+                let hv = if gv > 0.0 { cv + g.span } else { cv };
                 (gu * hu + gv * hv + h + 1e-9).min(self.wmax)
             }
             None => self.wmax,
@@ -365,11 +364,13 @@ impl Footprint {
 }
 
 /// Where a grid's cells lie: the corner of cell (0, 0), the cells' side, the drift of a ray
-/// across it, m, and the cells across and down.
+/// across it and the side of a cell widened by the drift each way, m, and the cells across and
+/// down.
 struct Geometry {
     origin: (f64, f64),
     cell: f64,
     drift: f64,
+    span: f64,
     nx: usize,
     ny: usize,
 }
@@ -444,6 +445,7 @@ impl ShadowGrid {
             origin,
             cell,
             drift,
+            span: cell + 2.0 * drift,
             nx,
             ny,
         };
@@ -560,9 +562,8 @@ impl ShadowGrid {
     /// `None` when `p` lies outside the grid.
     #[inline]
     pub(super) fn query(&self, p: &Vector3<f64>) -> Option<CellQuery<'_>> {
-        let (a, b, w) = (p.dot(&self.u), p.dot(&self.v), p.dot(&self.dir));
-        let fi = (a - self.origin.0) * self.inv_cell;
-        let fj = (b - self.origin.1) * self.inv_cell;
+        let (a, b, w) = self.project(p);
+        let (fi, fj) = self.cell_coords(a, b);
         // Through `i64` (one instruction, where the saturating conversion to `usize` is a
         // branchy sequence): `fi` and `fj` are then ≥ 0 and far below 2⁶³.
         if !(fi >= 0.0 && fj >= 0.0 && fi < 1e18 && fj < 1e18) {
@@ -580,6 +581,21 @@ impl ShadowGrid {
         })
     }
 
+    /// `p` across the light (`a`, `b`) and along it (`w`).
+    #[inline]
+    fn project(&self, p: &Vector3<f64>) -> (f64, f64, f64) {
+        (p.dot(&self.u), p.dot(&self.v), p.dot(&self.dir))
+    }
+
+    /// The cell coordinates of `(a, b)` before truncation (both monotone in their argument).
+    #[inline]
+    fn cell_coords(&self, a: f64, b: f64) -> (f64, f64) {
+        (
+            (a - self.origin.0) * self.inv_cell,
+            (b - self.origin.1) * self.inv_cell,
+        )
+    }
+
     /// `true` when no ray from `p` within the cone can meet the mesh (exact); `false` when the
     /// triangles must be asked.
     pub fn clear(&self, p: &Vector3<f64>) -> bool {
@@ -590,10 +606,11 @@ impl ShadowGrid {
     /// for every point within [`ON_TRIANGLE_SLACK_M`] of it (where rounding may put a point
     /// computed on it): its lowest corner, less the slack, lies above the highest blocker of
     /// every cell that its projection's bounds, widened by the slack, reach. A point's cell and
-    /// limit come from the same rounded steps as in the grid's query, each monotone, so a point
-    /// of the triangle falls in one of those cells with a limit no lower.
+    /// limit come from the same rounded steps as in the grid's query (`project`, `cell_coords`),
+    /// each monotone, so a point of the triangle falls in one of those cells with a limit no
+    /// lower.
     pub fn clear_over(&self, c: &[Vector3<f64>; 3]) -> bool {
-        let p = c.map(|q| (q.dot(&self.u), q.dot(&self.v), q.dot(&self.dir)));
+        let p = c.map(|q| self.project(&q));
         let s = ON_TRIANGLE_SLACK_M;
         let lowest = p[0].2.min(p[1].2).min(p[2].2) - s;
         let (a0, a1) = (
@@ -604,14 +621,7 @@ impl ShadowGrid {
             p[0].1.min(p[1].1).min(p[2].1) - s,
             p[0].1.max(p[1].1).max(p[2].1) + s,
         );
-        let (fi0, fi1) = (
-            (a0 - self.origin.0) * self.inv_cell,
-            (a1 - self.origin.0) * self.inv_cell,
-        );
-        let (fj0, fj1) = (
-            (b0 - self.origin.1) * self.inv_cell,
-            (b1 - self.origin.1) * self.inv_cell,
-        );
+        let ((fi0, fj0), (fi1, fj1)) = (self.cell_coords(a0, b0), self.cell_coords(a1, b1));
         // Reaching off the grid, some point may go to the hierarchy: not for this test.
         if !(fi0 >= 0.0 && fj0 >= 0.0 && fi1 < self.nx as f64 && fj1 < self.ny as f64) {
             return false;
@@ -658,14 +668,18 @@ mod tests {
         if n.dot(sun) <= 0.0 {
             return None;
         }
-        let [a, b, c] = mesh.corners(i);
+        Some((i, point_on(&mesh.corners(i), rng), n))
+    }
+
+    /// A uniform point of the triangle with corners `c`.
+    fn point_on(c: &[Vector3<f64>; 3], rng: &mut ChaCha8Rng) -> Vector3<f64> {
         let (x, y): (f64, f64) = (rng.random(), rng.random());
         let (x, y) = if x + y > 1.0 {
             (1.0 - x, 1.0 - y)
         } else {
             (x, y)
         };
-        Some((i, a + (b - a) * x + (c - a) * y, n))
+        c[0] + (c[1] - c[0]) * x + (c[2] - c[0]) * y
     }
 
     /// "Clear" must never be said of a point the hierarchy finds shadowed: random surface points
@@ -762,7 +776,6 @@ mod tests {
                         continue;
                     }
                     ruled += 1;
-                    let [a, b, d] = c;
                     let mut check = |p: Vector3<f64>| {
                         assert!(
                             grid.clear(&p),
@@ -774,13 +787,7 @@ mod tests {
                         check(p);
                     }
                     for _ in 0..4 {
-                        let (x, y): (f64, f64) = (rng.random(), rng.random());
-                        let (x, y) = if x + y > 1.0 {
-                            (1.0 - x, 1.0 - y)
-                        } else {
-                            (x, y)
-                        };
-                        check(a + (b - a) * x + (d - a) * y);
+                        check(point_on(&c, &mut rng));
                     }
                 }
             }
