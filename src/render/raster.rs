@@ -79,6 +79,8 @@ pub(super) struct BandSample {
     pub rng: SampleRng,
     /// The ray's direction in the camera, `((u − cx)/fx, (v − cy)/fy, 1)`.
     pub dir: (f64, f64),
+    /// `1/|dir|`.
+    pub inv_len: f64,
     /// The nearest hit's depth along `dir` (its ray distance over `|dir|`).
     t: f64,
     triangle: u32,
@@ -327,27 +329,40 @@ impl<'a> Rasterizer<'a> {
                     out.rngs.push(rng);
                     out.us.push(u);
                     out.vs.push(v);
-                    out.dxs.push((u - k.cx) / k.fx);
-                    out.dys.push((v - k.cy) / k.fy);
-                    out.ts.push(0.0);
-                    out.tris.push(NO_HIT);
                 }
             }
         }
+        // Room for a run's last four lanes to reach past the band's last sample.
+        out.us.extend([0.0; LANES - 1]);
+        out.vs.extend([0.0; LANES - 1]);
+        // The rays' directions in a pass of their own: its divisions are independent of one
+        // another, so the compiler does them four at a time (the same correctly rounded
+        // quotients), where in the loop above each waited on the sampler's hashes.
+        let len = out.us.len();
+        out.dxs.extend(out.us.iter().map(|&u| (u - k.cx) / k.fx));
+        out.dys.extend(out.vs.iter().map(|&v| (v - k.cy) / k.fy));
+        out.inv_lens.extend(
+            (out.dxs.iter().zip(&out.dys)).map(|(&dx, &dy)| 1.0 / (dx * dx + dy * dy + 1.0).sqrt()),
+        );
+        out.ts.resize(len, 0.0);
+        out.tris.resize(len, NO_HIT);
         #[cfg(target_arch = "x86_64")]
         let avx2 = std::arch::is_x86_feature_detected!("avx2");
         for &(ti, y, lo, hi) in &out.spans {
             let t = &self.tris[ti as usize];
             let (row_lo, _, row_start) = out.rows[y as usize - by];
             let first = row_start + (lo as usize - row_lo) * samples;
-            let last = row_start + (hi as usize + 1 - row_lo) * samples;
+            let len = (hi as usize + 1 - lo as usize) * samples;
+            // Whole lanes: at most three past the row's last sample, within the padding.
+            let end = first + len.next_multiple_of(LANES);
             let run = Run {
-                u: &out.us[first..last],
-                v: &out.vs[first..last],
-                dx: &out.dxs[first..last],
-                dy: &out.dys[first..last],
-                t: &mut out.ts[first..last],
-                tri: &mut out.tris[first..last],
+                len,
+                u: &out.us[first..end],
+                v: &out.vs[first..end],
+                dx: &out.dxs[first..end],
+                dy: &out.dys[first..end],
+                t: &mut out.ts[first..end],
+                tri: &mut out.tris[first..end],
             };
             #[cfg(target_arch = "x86_64")]
             if avx2 {
@@ -360,9 +375,15 @@ impl<'a> Rasterizer<'a> {
     }
 }
 
+/// Samples a vector step takes at once.
+const LANES: usize = 4;
+
 /// A run of a band's samples, one array each: positions, ray directions (camera, z = 1),
-/// nearest depth and triangle so far.
+/// nearest depth and triangle so far. The run is the first `len` samples; the arrays reach on
+/// to a whole number of [`LANES`] (samples beyond the run, or padding), which the vector step
+/// reads and writes back unchanged.
 struct Run<'a> {
+    len: usize,
     u: &'a [f64],
     v: &'a [f64],
     dx: &'a [f64],
@@ -377,7 +398,7 @@ struct Run<'a> {
 fn span(t: &Projected, run: Run<'_>) {
     let [(a0, b0, c0), (a1, b1, c1), (a2, b2, c2)] = t.edge_fns;
     let (n, d) = (t.n, t.d);
-    for k in 0..run.u.len() {
+    for k in 0..run.len {
         let (u, v) = (run.u[k], run.v[k]);
         let e0 = a0 * u + b0 * v + c0;
         let e1 = a1 * u + b1 * v + c1;
@@ -409,7 +430,7 @@ fn span(t: &Projected, run: Run<'_>) {
 mod avx2 {
     use std::arch::x86_64::*;
 
-    use super::{NO_HIT, Projected, Run};
+    use super::{LANES, NO_HIT, Projected, Run};
 
     /// A mask of four 64-bit lanes as a mask of four 32-bit lanes (for the triangle indices).
     #[inline]
@@ -421,12 +442,15 @@ mod avx2 {
         ))
     }
 
-    /// SAFETY (caller): the CPU supports AVX2; the run's arrays have one length.
+    /// SAFETY (caller): the CPU supports AVX2; the run's arrays have one length, at least
+    /// `run.len` rounded up to whole [`LANES`].
     #[target_feature(enable = "avx2")]
     pub(super) unsafe fn span(t: &Projected, run: Run<'_>) {
-        let len = run.u.len();
-        debug_assert!(
+        let len = run.len;
+        let whole = len.next_multiple_of(LANES);
+        assert!(
             [
+                run.u.len(),
                 run.v.len(),
                 run.dx.len(),
                 run.dy.len(),
@@ -434,7 +458,8 @@ mod avx2 {
                 run.tri.len()
             ]
             .iter()
-            .all(|&l| l == len)
+            .all(|&l| l >= whole),
+            "a run's arrays must hold its whole lanes"
         );
         let edges = t
             .edge_fns
@@ -451,17 +476,18 @@ mod avx2 {
         let lanes = _mm256_set_epi64x(3, 2, 1, 0);
         let mut k = 0;
         while k < len {
-            // All four lanes, or those of a short tail (the others neither read nor written).
-            let mask = _mm256_cmpgt_epi64(_mm256_set1_epi64x((len - k) as i64), lanes);
-            let mask32 = low_halves(mask);
-            // SAFETY: lane `l` is read and written only when `k + l < len`, within the arrays.
+            // The lanes of the run: all four, or those of a short tail. The others are read
+            // and written back as they were (plain loads and stores: masked ones are slow on
+            // some cores, AMD's among them).
+            let in_run = _mm256_cmpgt_epi64(_mm256_set1_epi64x((len - k) as i64), lanes);
+            // SAFETY: `k + 4 <= whole`, within every array (asserted above).
             unsafe {
-                let u = _mm256_maskload_pd(run.u.as_ptr().add(k), mask);
-                let v = _mm256_maskload_pd(run.v.as_ptr().add(k), mask);
-                let dx = _mm256_maskload_pd(run.dx.as_ptr().add(k), mask);
-                let dy = _mm256_maskload_pd(run.dy.as_ptr().add(k), mask);
-                let best = _mm256_maskload_pd(run.t.as_ptr().add(k), mask);
-                let tri = _mm_maskload_epi32(run.tri.as_ptr().add(k) as *const i32, mask32);
+                let u = _mm256_loadu_pd(run.u.as_ptr().add(k));
+                let v = _mm256_loadu_pd(run.v.as_ptr().add(k));
+                let dx = _mm256_loadu_pd(run.dx.as_ptr().add(k));
+                let dy = _mm256_loadu_pd(run.dy.as_ptr().add(k));
+                let best = _mm256_loadu_pd(run.t.as_ptr().add(k));
+                let tri = _mm_loadu_si128(run.tri.as_ptr().add(k) as *const __m128i);
                 // Outside when some edge function is below 0, or the triangle faces away.
                 let mut outside = zero;
                 for &(a, b, c) in &edges {
@@ -485,18 +511,17 @@ mod avx2 {
                     _mm256_and_pd(_mm256_cmp_pd::<_CMP_EQ_OQ>(depth, best), lower),
                 );
                 let better = _mm256_andnot_pd(outside, nearer);
-                let better = _mm256_and_pd(better, _mm256_castsi256_pd(mask));
-                if _mm256_movemask_pd(better) != 0 {
-                    _mm256_maskstore_pd(
-                        run.t.as_mut_ptr().add(k),
-                        _mm256_castpd_si256(better),
-                        depth,
-                    );
-                    let better32 = low_halves(_mm256_castpd_si256(better));
-                    _mm_maskstore_epi32(run.tri.as_mut_ptr().add(k) as *mut i32, better32, id);
-                }
+                let better = _mm256_and_pd(better, _mm256_castsi256_pd(in_run));
+                _mm256_storeu_pd(
+                    run.t.as_mut_ptr().add(k),
+                    _mm256_blendv_pd(best, depth, better),
+                );
+                _mm_storeu_si128(
+                    run.tri.as_mut_ptr().add(k) as *mut __m128i,
+                    _mm_blendv_epi8(tri, id, low_halves(_mm256_castpd_si256(better))),
+                );
             }
-            k += 4;
+            k += LANES;
         }
     }
 }
@@ -522,6 +547,8 @@ pub(super) struct Band {
     vs: Vec<f64>,
     dxs: Vec<f64>,
     dys: Vec<f64>,
+    /// `1/|(dx, dy, 1)|` of each sample's ray.
+    inv_lens: Vec<f64>,
     ts: Vec<f64>,
     tris: Vec<u32>,
     /// (triangle, row, first and last column) of every triangle's row.
@@ -534,6 +561,7 @@ pub(super) struct RowSamples<'a> {
     rng: &'a [SampleRng],
     dx: &'a [f64],
     dy: &'a [f64],
+    inv_len: &'a [f64],
     t: &'a [f64],
     tri: &'a [u32],
 }
@@ -544,14 +572,17 @@ impl<'a> RowSamples<'a> {
     pub(super) fn iter(self) -> impl Iterator<Item = BandSample> + 'a {
         self.rng
             .iter()
-            .zip(self.dx.iter().zip(self.dy))
+            .zip(self.dx.iter().zip(self.dy).zip(self.inv_len))
             .zip(self.t.iter().zip(self.tri))
-            .map(|((&rng, (&dx, &dy)), (&t, &triangle))| BandSample {
-                rng,
-                dir: (dx, dy),
-                t,
-                triangle,
-            })
+            .map(
+                |((&rng, ((&dx, &dy), &inv_len)), (&t, &triangle))| BandSample {
+                    rng,
+                    dir: (dx, dy),
+                    inv_len,
+                    t,
+                    triangle,
+                },
+            )
     }
 }
 
@@ -562,6 +593,7 @@ impl Band {
             &mut self.vs,
             &mut self.dxs,
             &mut self.dys,
+            &mut self.inv_lens,
             &mut self.ts,
         ] {
             v.clear();
@@ -578,6 +610,7 @@ impl Band {
             rng: &self.rngs[start..end],
             dx: &self.dxs[start..end],
             dy: &self.dys[start..end],
+            inv_len: &self.inv_lens[start..end],
             t: &self.ts[start..end],
             tri: &self.tris[start..end],
         };
@@ -656,7 +689,9 @@ mod tests {
 
     /// The AVX2 run must leave every sample with the scalar run's hit, bit for bit: random
     /// triangles, runs of 0 to 11 samples (every length of a short tail), and hits so far of
-    /// none, nearer, farther and exactly as near (where the lower index wins).
+    /// none, nearer, farther and exactly as near (where the lower index wins). The lanes past
+    /// the run, which the vector step reads and writes back, hold samples the triangle would
+    /// take: they must come back as they were.
     #[test]
     fn avx2_span_matches_the_scalar_span() {
         if !std::arch::is_x86_feature_detected!("avx2") {
@@ -672,12 +707,13 @@ mod tests {
         for _ in 0..20_000 {
             let t = random_triangle(&mut rng);
             let len = rng.random_range(0..12);
+            let whole = usize::next_multiple_of(len, LANES);
             let mut pos = |lo: f64, hi: f64| -> Vec<f64> {
-                (0..len).map(|_| rng.random_range(lo..hi)).collect()
+                (0..whole).map(|_| rng.random_range(lo..hi)).collect()
             };
             let (u, v, dx, dy) = (pos(0.0, 8.0), pos(0.0, 8.0), pos(-0.3, 0.3), pos(-0.3, 0.3));
-            let (mut depth, mut tri) = (vec![0.0; len], vec![NO_HIT; len]);
-            for k in 0..len {
+            let (mut depth, mut tri) = (vec![0.0; whole], vec![NO_HIT; whole]);
+            for k in 0..whole {
                 let own = t.d / (t.n.x * dx[k] + t.n.y * dy[k] + t.n.z);
                 match rng.random_range(0..4) {
                     0 => {}
@@ -693,6 +729,7 @@ mod tests {
             let after = |vector: bool| -> (Vec<f64>, Vec<u32>) {
                 let (mut t_out, mut tri_out) = (depth.clone(), tri.clone());
                 let run = Run {
+                    len,
                     u: &u,
                     v: &v,
                     dx: &dx,
@@ -701,7 +738,8 @@ mod tests {
                     tri: &mut tri_out,
                 };
                 if vector {
-                    // SAFETY: the CPU supports AVX2 (checked above); the arrays have one length.
+                    // SAFETY: the CPU supports AVX2 (checked above); the arrays have one length,
+                    // whole lanes.
                     unsafe { avx2::span(&t, run) }
                 } else {
                     span(&t, run)
@@ -717,7 +755,7 @@ mod tests {
                 t.id
             );
             samples += len;
-            taken += want.1.iter().filter(|&&i| i == t.id).count();
+            taken += want.1[..len].iter().filter(|&&i| i == t.id).count();
             ties += (0..len)
                 .filter(|&k| {
                     tri[k] != NO_HIT && depth[k] == want.0[k] && want.1[k] == t.id && tri[k] != t.id

@@ -503,6 +503,7 @@ impl<'a> FrameSetup<'a> {
         let (x0, y0, x1, y1) = rect;
         let (mut radiance, mut coverage) =
             rayon::join(|| zeroed_image(w, h), || zeroed_image(w, h));
+        let mean = PixelMean::new(n);
         // The radiance a sample carries back, given the triangle it hit, its ray's direction
         // `r = R·(dx, dy, 1)` in the target's frame (`(dx, dy)` = `((u − cx)/fx, (v − cy)/fy)` of
         // its position) with `1/|r|`, and its hit's depth along `r` (the ray distance over `|r|`).
@@ -545,15 +546,14 @@ impl<'a> FrameSetup<'a> {
                                         sum += sample_radiance(
                                             tri as usize,
                                             rot * Vector3::new(dx, dy, 1.0),
-                                            1.0 / (dx * dx + dy * dy + 1.0).sqrt(),
+                                            sample.inv_len,
                                             depth,
                                             &mut rng,
                                         ) as f64;
                                         hits += 1;
                                     }
                                 }
-                                rad[yy * w + x] = (sum / n as f64) as f32;
-                                cov[yy * w + x] = hits as f32 / n as f32;
+                                (rad[yy * w + x], cov[yy * w + x]) = mean.of(sum, hits);
                             }
                         }
                     })
@@ -597,8 +597,7 @@ impl<'a> FrameSetup<'a> {
                                 hits += 1;
                             }
                         }
-                        rad[yy * tw + xx] = (sum / n as f64) as f32;
-                        cov[yy * tw + xx] = hits as f32 / n as f32;
+                        (rad[yy * tw + xx], cov[yy * tw + xx]) = mean.of(sum, hits);
                     }
                 }
                 (tx, ty, rad, cov)
@@ -613,6 +612,35 @@ impl<'a> FrameSetup<'a> {
             }
         }
         Traced { radiance, coverage }
+    }
+}
+
+/// A pixel's mean radiance and coverage over its `n` samples. For `n` a power of two (1 and 4,
+/// the usual counts) the quotients are products by `1/n`, which are exact and so the same
+/// numbers as the divisions, without a division's wait on the shading loop's path.
+#[derive(Clone, Copy)]
+struct PixelMean {
+    n: u32,
+    inv: Option<(f64, f32)>,
+}
+
+impl PixelMean {
+    fn new(n: u32) -> Self {
+        Self {
+            n,
+            inv: n
+                .is_power_of_two()
+                .then(|| (1.0 / n as f64, 1.0 / n as f32)),
+        }
+    }
+
+    /// `(sum/n, hits/n)`.
+    #[inline]
+    fn of(self, sum: f64, hits: u32) -> (f32, f32) {
+        match self.inv {
+            Some((inv64, inv32)) => ((sum * inv64) as f32, hits as f32 * inv32),
+            None => ((sum / self.n as f64) as f32, hits as f32 / self.n as f32),
+        }
     }
 }
 
