@@ -512,9 +512,14 @@ mod avx2 {
                 );
                 let better = _mm256_andnot_pd(outside, nearer);
                 let better = _mm256_and_pd(better, _mm256_castsi256_pd(in_run));
+                // `best` through an empty `asm!`: LLVM otherwise sees a store of a blend with
+                // what was loaded from the same place and emits a masked store again, whose
+                // wait was 30 % of this function's time on this machine (AMD Zen 3).
+                let mut kept = best;
+                std::arch::asm!("/* {0} */", inout(ymm_reg) kept, options(pure, nomem, nostack, preserves_flags));
                 _mm256_storeu_pd(
                     run.t.as_mut_ptr().add(k),
-                    _mm256_blendv_pd(best, depth, better),
+                    _mm256_blendv_pd(kept, depth, better),
                 );
                 _mm_storeu_si128(
                     run.tri.as_mut_ptr().add(k) as *mut __m128i,
