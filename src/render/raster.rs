@@ -315,22 +315,45 @@ impl<'a> Rasterizer<'a> {
                 row.1 = row.1.max(hi + 1);
             }
         }
-        let mut sampler = PixelSampler::new(self.sampling, k.width as usize);
-        for (yy, row) in out.rows.iter_mut().enumerate() {
+        // Each row's first sample, then the samples, written in place (a push per field and
+        // sample kept each array's length in memory, one load and store a push).
+        let mut total = 0;
+        for row in out.rows.iter_mut() {
             if row.0 >= row.1 {
-                *row = (0, 0, out.rngs.len());
-                continue;
+                *row = (0, 0, total);
+            } else {
+                row.2 = total;
+                total += (row.1 - row.0) * samples;
             }
-            row.2 = out.rngs.len();
-            for x in row.0..row.1 {
-                sampler.pixel(x, by + yy);
-                for s in 0..samples {
-                    let (rng, u, v) = sampler.sample(s as u32);
-                    out.rngs.push(rng);
-                    out.us.push(u);
-                    out.vs.push(v);
+        }
+        let mut sampler = PixelSampler::new(self.sampling, k.width as usize);
+        {
+            out.rngs.reserve(total);
+            out.us.reserve(total + LANES - 1);
+            out.vs.reserve(total + LANES - 1);
+            let rngs = &mut out.rngs.spare_capacity_mut()[..total];
+            let us = &mut out.us.spare_capacity_mut()[..total];
+            let vs = &mut out.vs.spare_capacity_mut()[..total];
+            let mut i = 0;
+            for (yy, row) in out.rows.iter().enumerate() {
+                for x in row.0..row.1 {
+                    sampler.pixel(x, by + yy);
+                    for s in 0..samples {
+                        let (rng, u, v) = sampler.sample(s as u32);
+                        rngs[i].write(rng);
+                        us[i].write(u);
+                        vs[i].write(v);
+                        i += 1;
+                    }
                 }
             }
+            assert_eq!(i, total, "every sample of the band written");
+        }
+        // SAFETY: the first `total` places of each were written just above (asserted).
+        unsafe {
+            out.rngs.set_len(total);
+            out.us.set_len(total);
+            out.vs.set_len(total);
         }
         // Room for a run's last four lanes to reach past the band's last sample.
         out.us.extend([0.0; LANES - 1]);
