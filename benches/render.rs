@@ -16,6 +16,27 @@
 //! vistir builds its scene's hierarchy once, outside the timed loop, so warm is the like-for-like
 //! figure; the earlier tables below are cold.
 //!
+//! 2026-12-23 (third session), at 80f725c: the edge tests' masked store gone (LLVM had turned
+//! the blend back into one; on this Zen 3 its wait was 30 % of the step), the rays' divisions
+//! and lengths in passes of their own, the pixel mean as a product, the samples written in
+//! place; all bit-identical. Two passes, this bench and Cycles back to back:
+//!
+//! | VIS 1024², shadow rays | this bench | Sun only | Cycles warm | Cycles cold | Cycles warm / Sun only | cold / Sun only |
+//! |---|---|---|---|---|---|---|
+//! | 1 spp, quiet host | 16.5 ms | 13.1 ms | 227 ms | 249 ms | 17.3× | 19.0× |
+//! | 4 spp, quiet host | | 35.4 ms | 819 ms | 838 ms | 23.1× | 23.6× |
+//! | 1 spp, noisy host | 17.2 ms | 13.5 ms | 276 ms | 384 ms | 20.5× | 28.5× |
+//! | 4 spp, noisy host | | 38.2 ms | 1084 ms | 1141 ms | 28.4× | 29.8× |
+//!
+//! So like for like the ≥ 20× goal holds at 4 spp (23× on the quiet host), and at 1 spp only
+//! where Cycles slowed with the host (17.3× on the quiet one). Interleaved runs of the builds
+//! (profiling harness, Sun only, 2 threads): 1 spp 14.3 → 12.7–13.2 ms, 4 spp 41.0–41.7 →
+//! 34.9–37.8 ms. Tried and not kept: the lobe worked out before the shadow test (so that it
+//! overlaps the test; 13.2 → 14.0 ms), the band compiled whole for AVX2 (≈ 1 %, within the
+//! noise), the shadow lists sifted without a branch per entry (+1 % at 1 spp, −1 % at 4 spp),
+//! the images from `calloc` (no change). At 1 spp the set-up is 2.2 ms of the 13 (the Sun's
+//! shadow grid 1.6 ms of it).
+//!
 //! At c5a11d0 (the rasteriser's edge tests and the shadow lists' triangle tests in vector code),
 //! three passes on a host that had turned noisy (Cycles' 1-spp renders took 228–380 ms):
 //!

@@ -22,6 +22,17 @@
 //! same hits, bit for bit (`tests::avx2_span_matches_the_scalar_span`). On the bench's VIS
 //! frame, Sun only, 2 threads: 1 spp 16.7–18.9 → 16.1–16.4 ms, 4 spp 44.7–44.8 → 41.8–42.7 ms
 //! (interleaved runs of both builds).
+//!
+//! The vector step reads and writes whole lanes with plain loads and stores: a band's arrays
+//! end with three samples of padding, so a run's last lanes may reach past it, and the lanes
+//! beyond the run are written back as they were read. The masked loads and stores it had used
+//! before are slow on AMD's cores; on this machine's Zen 3 the masked store's wait alone was
+//! 30 % of the step's time. The rays' directions and lengths are worked out in passes of their
+//! own after the sampling (independent divisions and square roots, which the compiler takes two
+//! or four at a time), not one by one behind each sample's hashes. Together with the pixel mean
+//! as a product for power-of-two sample counts (exact, [`super::trace`]) and the samples
+//! written in place: 1 spp 14.3 → 12.7–13.2 ms, 4 spp 41.0–41.7 → 34.9–37.8 ms, all of it
+//! bit-identical (interleaved runs, Sun only, 2 threads).
 
 use nalgebra::Vector3;
 use rayon::prelude::*;
