@@ -677,3 +677,38 @@ impl View {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    use super::PixelMean;
+
+    /// The pixel mean must be the quotient itself, bit for bit, for every sample count: a product
+    /// by `1/n` for powers of two (exact there) and the division for the others (where the
+    /// product would round differently). Sums over the radiances' range and far beyond it.
+    #[test]
+    fn the_pixel_mean_is_the_quotient() {
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let mut compared = 0;
+        for n in 1..=64u32 {
+            let mean = PixelMean::new(n);
+            for _ in 0..2_000 {
+                let sum = rng.random_range(0.0..1.0f64) * 10f64.powi(rng.random_range(-30..30));
+                let hits = rng.random_range(0..=n);
+                let (radiance, coverage) = mean.of(sum, hits);
+                assert_eq!(
+                    (radiance.to_bits(), coverage.to_bits()),
+                    (
+                        ((sum / n as f64) as f32).to_bits(),
+                        (hits as f32 / n as f32).to_bits()
+                    ),
+                    "n {n}, sum {sum:e}, hits {hits}"
+                );
+                compared += 1;
+            }
+        }
+        println!("{compared} means compared");
+    }
+}
