@@ -19,17 +19,20 @@
 //! 2026-12-23 (third session), at 80f725c: the edge tests' masked store gone (LLVM had turned
 //! the blend back into one; on this Zen 3 its wait was 30 % of the step), the rays' divisions
 //! and lengths in passes of their own, the pixel mean as a product, the samples written in
-//! place; all bit-identical. Two passes, this bench and Cycles back to back:
+//! place; all bit-identical. Three passes, this bench and Cycles back to back (the first two
+//! passes' with-albedo 4-spp rows were not kept):
 //!
 //! | VIS 1024², shadow rays | this bench | Sun only | Cycles warm | Cycles cold | Cycles warm / Sun only | cold / Sun only |
 //! |---|---|---|---|---|---|---|
-//! | 1 spp, quiet host | 16.5 ms | 13.1 ms | 227 ms | 249 ms | 17.3× | 19.0× |
-//! | 4 spp, quiet host | | 35.4 ms | 819 ms | 838 ms | 23.1× | 23.6× |
-//! | 1 spp, noisy host | 17.2 ms | 13.5 ms | 276 ms | 384 ms | 20.5× | 28.5× |
-//! | 4 spp, noisy host | | 38.2 ms | 1084 ms | 1141 ms | 28.4× | 29.8× |
+//! | 1 spp, pass 1, quiet host | 16.5 ms | 13.1 ms | 227 ms | 249 ms | 17.3× | 19.0× |
+//! | 1 spp, pass 2, noisy host | 17.2 ms | 13.5 ms | 276 ms | 384 ms | 20.5× | 28.5× |
+//! | 1 spp, pass 3 | 17.0 ms | 13.2 ms | 233 ms | 292 ms | 17.7× | 22.2× |
+//! | 4 spp, pass 1, quiet host | | 35.4 ms | 819 ms | 838 ms | 23.1× | 23.6× |
+//! | 4 spp, pass 2, noisy host | | 38.2 ms | 1084 ms | 1141 ms | 28.4× | 29.8× |
+//! | 4 spp, pass 3 | 44.8 ms | 36.0 ms | 826 ms | 997 ms | 23.0× | 27.7× |
 //!
 //! So like for like the ≥ 20× goal holds at 4 spp (23× on the quiet host), and at 1 spp only
-//! where Cycles slowed with the host (17.3× on the quiet one). Interleaved runs of the builds
+//! where Cycles slowed with the host (17.3× and 17.7× otherwise). Interleaved runs of the builds
 //! (profiling harness, Sun only, 2 threads): 1 spp 14.3 → 12.7–13.2 ms, 4 spp 41.0–41.7 →
 //! 34.9–37.8 ms. Tried and not kept: the lobe worked out before the shadow test (so that it
 //! overlaps the test; 13.2 → 14.0 ms), the band compiled whole for AVX2 (≈ 1 %, within the
