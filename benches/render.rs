@@ -179,41 +179,37 @@ fn write_cycles_jobs(
     let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("target/bench-render-cycles");
     std::fs::create_dir_all(&dir).unwrap();
     vistir::render::write_obj(&scene.target, &dir, "cloudsat").unwrap();
+    let obj = dir.join("cloudsat.obj");
     for spp in [1u32, 4] {
-        let (obj, output) = (dir.join("cloudsat.obj"), dir.join(format!("spp{spp}.f32")));
-        let job = cycles_job(
-            view,
-            &scene.target.materials,
-            &CyclesJob {
-                obj: &obj,
-                sun_dir: sun,
-                sun_irradiance_w_m2: 1361.0,
-                sun_angular_radius_rad: vistir::render::vis::SUN_ANGULAR_RADIUS_RAD,
-                samples: spp,
-                repeat: 3,
-                output: &output,
-            },
-        );
-        std::fs::write(
-            dir.join(format!("job_spp{spp}.json")),
-            serde_json::to_string_pretty(&job).unwrap(),
-        )
-        .unwrap();
-        // The same job with Cycles keeping its BVH between renders, as vistir keeps its own
-        // between frames (the scene is built once, outside the timed loop): the repeats after
-        // the first are the like-for-like timing.
-        let mut warm = job.clone();
-        warm["persistent_data"] = true.into();
-        warm["repeat"] = 4.into();
-        warm["output"] = dir
-            .join(format!("spp{spp}_warm.f32"))
-            .to_string_lossy()
-            .into();
-        std::fs::write(
-            dir.join(format!("job_spp{spp}_warm.json")),
-            serde_json::to_string_pretty(&warm).unwrap(),
-        )
-        .unwrap();
+        // Cold: every render syncs the scene and builds its BVH (Blender's default). Warm: the
+        // BVH is kept between renders, as vistir keeps its own between frames (the scene is
+        // built once, outside the timed loop), and the repeats after the first are the
+        // like-for-like timing.
+        for (name, repeat, persistent_data) in [
+            (format!("spp{spp}"), 3, false),
+            (format!("spp{spp}_warm"), 4, true),
+        ] {
+            let output = dir.join(format!("{name}.f32"));
+            let job = cycles_job(
+                view,
+                &scene.target.materials,
+                &CyclesJob {
+                    obj: &obj,
+                    sun_dir: sun,
+                    sun_irradiance_w_m2: 1361.0,
+                    sun_angular_radius_rad: vistir::render::vis::SUN_ANGULAR_RADIUS_RAD,
+                    samples: spp,
+                    repeat,
+                    persistent_data,
+                    output: &output,
+                },
+            );
+            std::fs::write(
+                dir.join(format!("job_{name}.json")),
+                serde_json::to_string_pretty(&job).unwrap(),
+            )
+            .unwrap();
+        }
     }
 }
 

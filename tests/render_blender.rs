@@ -118,6 +118,7 @@ fn vis_matches_cycles_on_cloudsat() {
                 sun_angular_radius_rad: 0.0,
                 samples: SPP,
                 repeat: 1,
+                persistent_data: false,
                 output: &out,
             },
         );

@@ -22,6 +22,9 @@ pub struct CyclesJob<'a> {
     pub samples: u32,
     /// Renders to time (the first included).
     pub repeat: u32,
+    /// Whether Cycles keeps its BVH between the repeats (`use_persistent_data`; off is
+    /// Blender's default, where every repeat syncs the scene and builds the BVH again).
+    pub persistent_data: bool,
     /// Where the float32 image goes (its `.json` metadata beside it).
     pub output: &'a Path,
 }
@@ -58,5 +61,6 @@ pub fn cycles_job(view: &View, materials: &[Material], job: &CyclesJob) -> serde
         "pixel_filter": "box",
         "output": job.output,
         "repeat": job.repeat,
+        "persistent_data": job.persistent_data,
     })
 }
