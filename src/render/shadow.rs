@@ -124,29 +124,36 @@ impl CellQuery<'_> {
                     }
                 }
             }
-            match batch[..n]
-                .iter()
-                .find(|&&id| tris[id as usize].intersect(ray, ray.t_max).is_some())
-            {
-                Some(&id) => {
-                    *last = id;
-                    true
-                }
-                None => false,
-            }
+            first_meeting(ray, tris, batch[..n].iter().copied(), last)
         }
         #[cfg(not(target_arch = "x86_64"))]
-        match self
-            .list
-            .iter()
-            .find(|b| b.0 >= limit && tris[b.1 as usize].intersect(ray, ray.t_max).is_some())
-        {
-            Some(b) => {
-                *last = b.1;
-                true
-            }
-            None => false,
+        first_meeting(
+            ray,
+            tris,
+            self.list.iter().filter(|b| b.0 >= limit).map(|b| b.1),
+            last,
+        )
+    }
+}
+
+/// Whether one of the triangles `ids` (of `tris`) meets `ray`, tried one by one in order; the
+/// first that does becomes `last`.
+#[inline]
+fn first_meeting(
+    ray: &Ray,
+    tris: &[Tri],
+    ids: impl IntoIterator<Item = u32>,
+    last: &mut u32,
+) -> bool {
+    match ids
+        .into_iter()
+        .find(|&id| tris[id as usize].intersect(ray, ray.t_max).is_some())
+    {
+        Some(id) => {
+            *last = id;
+            true
         }
+        None => false,
     }
 }
 
@@ -671,6 +678,23 @@ mod tests {
         Some((i, point_on(&mesh.corners(i), rng), n))
     }
 
+    /// `body(rng, sun, cone, grid)` for each of `directions` random Sun directions and, for each,
+    /// a hard and a disc-sized cone, with the grid of both; the directions and the body's draws
+    /// come from `rng` in that order.
+    fn for_each_grid(
+        scene: &Scene,
+        rng: &mut ChaCha8Rng,
+        directions: usize,
+        mut body: impl FnMut(&mut ChaCha8Rng, &Vector3<f64>, f64, &super::ShadowGrid),
+    ) {
+        for _ in 0..directions {
+            let sun = random_direction(rng);
+            for cone in [0.0, crate::render::vis::SUN_ANGULAR_RADIUS_RAD] {
+                body(rng, &sun, cone, &scene.shadow_grid(&sun, cone));
+            }
+        }
+    }
+
     /// A uniform point of the triangle with corners `c`.
     fn point_on(c: &[Vector3<f64>; 3], rng: &mut ChaCha8Rng) -> Vector3<f64> {
         let (x, y): (f64, f64) = (rng.random(), rng.random());
@@ -689,26 +713,22 @@ mod tests {
         let scene = Scene::new(cloudsat());
         let mut rng = ChaCha8Rng::seed_from_u64(11);
         let (mut lit, mut cleared, mut checked) = (0usize, 0usize, 0usize);
-        for _ in 0..6 {
-            let sun = random_direction(&mut rng);
-            for cone in [0.0, crate::render::vis::SUN_ANGULAR_RADIUS_RAD] {
-                let grid = scene.shadow_grid(&sun, cone);
-                for _ in 0..3000 {
-                    let Some((i, p, n)) = sun_facing_point(&scene, &sun, &mut rng) else {
-                        continue;
-                    };
-                    let clear = grid.clear(&p);
-                    let shadowed = scene.shadowed(&p, &n, &sun);
-                    assert!(
-                        !(clear && shadowed),
-                        "triangle {i}: the grid calls a shadowed point clear"
-                    );
-                    checked += 1;
-                    lit += !shadowed as usize;
-                    cleared += clear as usize;
-                }
+        for_each_grid(&scene, &mut rng, 6, |rng, sun, _, grid| {
+            for _ in 0..3000 {
+                let Some((i, p, n)) = sun_facing_point(&scene, sun, rng) else {
+                    continue;
+                };
+                let clear = grid.clear(&p);
+                let shadowed = scene.shadowed(&p, &n, sun);
+                assert!(
+                    !(clear && shadowed),
+                    "triangle {i}: the grid calls a shadowed point clear"
+                );
+                checked += 1;
+                lit += !shadowed as usize;
+                cleared += clear as usize;
             }
-        }
+        });
         println!("{checked} sun-facing points: {lit} lit, {cleared} called clear by the grid");
         assert!(
             cleared > lit / 3,
@@ -725,28 +745,24 @@ mod tests {
         let scene = Scene::new(cloudsat());
         let mut rng = ChaCha8Rng::seed_from_u64(12);
         let (mut checked, mut shadowed, mut disagree) = (0usize, 0usize, 0usize);
-        for _ in 0..6 {
-            let sun = random_direction(&mut rng);
-            let (u, v) = crate::render::perpendicular_pair(&sun);
-            for cone in [0.0, crate::render::vis::SUN_ANGULAR_RADIUS_RAD] {
-                let grid = scene.shadow_grid(&sun, cone);
-                for _ in 0..3000 {
-                    let Some((_, p, n)) = sun_facing_point(&scene, &sun, &mut rng) else {
-                        continue;
-                    };
-                    let (off, phi) = (
-                        rng.random_range(0.0..=0.999 * cone),
-                        rng.random_range(0.0..std::f64::consts::TAU),
-                    );
-                    let aim =
-                        (off.cos() * sun + off.sin() * (phi.cos() * u + phi.sin() * v)).normalize();
-                    let want = scene.shadowed(&p, &n, &aim);
-                    disagree += (scene.shadowed_with(Some(&grid), &p, &n, &aim) != want) as usize;
-                    checked += 1;
-                    shadowed += want as usize;
-                }
+        for_each_grid(&scene, &mut rng, 6, |rng, sun, cone, grid| {
+            let (u, v) = crate::render::perpendicular_pair(sun);
+            for _ in 0..3000 {
+                let Some((_, p, n)) = sun_facing_point(&scene, sun, rng) else {
+                    continue;
+                };
+                let (off, phi) = (
+                    rng.random_range(0.0..=0.999 * cone),
+                    rng.random_range(0.0..std::f64::consts::TAU),
+                );
+                let aim =
+                    (off.cos() * sun + off.sin() * (phi.cos() * u + phi.sin() * v)).normalize();
+                let want = scene.shadowed(&p, &n, &aim);
+                disagree += (scene.shadowed_with(Some(grid), &p, &n, &aim) != want) as usize;
+                checked += 1;
+                shadowed += want as usize;
             }
-        }
+        });
         println!("{checked} rays ({shadowed} shadowed): {disagree} disagreements");
         assert!(shadowed > checked / 10, "the cases must include shadows");
         // None allowed: the same triangles meet the same f32 test.
@@ -762,36 +778,32 @@ mod tests {
         let mesh = &scene.target.mesh;
         let mut rng = ChaCha8Rng::seed_from_u64(13);
         let (mut facing, mut ruled, mut points) = (0usize, 0usize, 0usize);
-        for _ in 0..4 {
-            let sun = random_direction(&mut rng);
-            for cone in [0.0, crate::render::vis::SUN_ANGULAR_RADIUS_RAD] {
-                let grid = scene.shadow_grid(&sun, cone);
-                for i in 0..mesh.triangles.len() {
-                    if scene.normal(i).dot(&sun) <= 0.0 {
-                        continue;
-                    }
-                    facing += 1;
-                    let c = mesh.corners(i);
-                    if !grid.clear_over(&c) {
-                        continue;
-                    }
-                    ruled += 1;
-                    let mut check = |p: Vector3<f64>| {
-                        assert!(
-                            grid.clear(&p),
-                            "triangle {i}: ruled clear, but not at {p:?}"
-                        );
-                        points += 1;
-                    };
-                    for p in c {
-                        check(p);
-                    }
-                    for _ in 0..4 {
-                        check(point_on(&c, &mut rng));
-                    }
+        for_each_grid(&scene, &mut rng, 4, |rng, sun, _, grid| {
+            for i in 0..mesh.triangles.len() {
+                if scene.normal(i).dot(sun) <= 0.0 {
+                    continue;
+                }
+                facing += 1;
+                let c = mesh.corners(i);
+                if !grid.clear_over(&c) {
+                    continue;
+                }
+                ruled += 1;
+                let mut check = |p: Vector3<f64>| {
+                    assert!(
+                        grid.clear(&p),
+                        "triangle {i}: ruled clear, but not at {p:?}"
+                    );
+                    points += 1;
+                };
+                for p in c {
+                    check(p);
+                }
+                for _ in 0..4 {
+                    check(point_on(&c, rng));
                 }
             }
-        }
+        });
         println!("{facing} sun-facing triangles: {ruled} ruled clear ({points} points checked)");
         // Measured: 2,196 of 71,288 (3.1 %): the random directions shadow much of the model.
         // In the bench's frame the rule spares 43 % of the Sun's queries.
@@ -807,12 +819,10 @@ mod tests {
     #[cfg(target_arch = "x86_64")]
     #[test]
     fn four_lane_test_answers_as_the_scalar_test() {
-        use crate::render::bvh::{Ray, Tri};
+        use crate::render::bvh::Ray;
         let scene = Scene::new(cloudsat());
         let mesh = &scene.target.mesh;
-        let tris: Vec<Tri> = (0..mesh.triangles.len())
-            .map(|i| Tri::new(mesh, i))
-            .collect();
+        let tris = scene.tris();
         let mut rng = ChaCha8Rng::seed_from_u64(14);
         let (mut lanes, mut hits) = (0usize, 0usize);
         for _ in 0..20_000 {
@@ -838,10 +848,10 @@ mod tests {
                 _ => rng.random_range(0..tris.len() as u32),
             });
             let want = batch.map(|id| tris[id as usize].intersect(&ray, ray.t_max).is_some());
-            let bits = super::sse::hit_bits(&ray, &tris, &batch);
+            let bits = super::sse::hit_bits(&ray, tris, &batch);
             let got: [bool; 4] = std::array::from_fn(|k| bits & (1 << k) != 0);
             assert_eq!(got, want, "batch {batch:?}, ray {ray:?}");
-            let first = super::sse::first_hit(&ray, &tris, &batch);
+            let first = super::sse::first_hit(&ray, tris, &batch);
             assert_eq!(first, want.iter().position(|&h| h));
             lanes += 4;
             hits += want.iter().filter(|&&h| h).count();

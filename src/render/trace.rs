@@ -56,6 +56,13 @@ impl Scene {
         self.normals[triangle]
     }
 
+    /// Every triangle laid out for ray tests, in the mesh's order (for the shadow tests; the
+    /// grids' queries take it from `self`).
+    #[cfg(test)]
+    pub(super) fn tris(&self) -> &[Tri] {
+        &self.tris
+    }
+
     /// [`Self::shadowed`], asking only the triangles `grid` (made for rays around `dir`) lists
     /// as possible blockers of the point; the same answer.
     pub fn shadowed_with(
