@@ -29,7 +29,7 @@
 //! before are slow on AMD's cores; on this machine's Zen 3 the masked store's wait alone was
 //! 30 % of the step's time. The rays' directions and lengths are worked out in passes of their
 //! own after the sampling (independent divisions and square roots, which the compiler takes two
-//! or four at a time), not one by one behind each sample's hashes. Together with the pixel mean
+//! at a time under SSE2), not one by one behind each sample's hashes. Together with the pixel mean
 //! as a product for power-of-two sample counts (exact, [`super::trace`]) and the samples
 //! written in place: 1 spp 14.3 → 12.7–13.2 ms, 4 spp 41.0–41.7 → 34.9–37.8 ms, all of it
 //! bit-identical (interleaved runs, Sun only, 2 threads).
@@ -360,7 +360,8 @@ impl<'a> Rasterizer<'a> {
             }
             assert_eq!(i, total, "every sample of the band written");
         }
-        // SAFETY: the first `total` places of each were written just above (asserted).
+        // SAFETY: the three were empty (cleared at the band's start) and their first `total`
+        // places were written just above (asserted).
         unsafe {
             out.rngs.set_len(total);
             out.us.set_len(total);
@@ -369,9 +370,10 @@ impl<'a> Rasterizer<'a> {
         // Room for a run's last four lanes to reach past the band's last sample.
         out.us.extend([0.0; LANES - 1]);
         out.vs.extend([0.0; LANES - 1]);
-        // The rays' directions in a pass of their own: its divisions are independent of one
-        // another, so the compiler does them four at a time (the same correctly rounded
-        // quotients), where in the loop above each waited on the sampler's hashes.
+        // The rays' directions and lengths in passes of their own: their divisions and square
+        // roots are independent of one another, so the compiler does them two at a time (SSE2,
+        // the same correctly rounded results), where in the loop above each waited on its
+        // sample's hashes.
         let len = out.us.len();
         out.dxs.extend(out.us.iter().map(|&u| (u - k.cx) / k.fx));
         out.dys.extend(out.vs.iter().map(|&v| (v - k.cy) / k.fy));
@@ -550,7 +552,11 @@ mod avx2 {
                 // what was loaded from the same place and emits a masked store again, whose
                 // wait was 30 % of this function's time on this machine (AMD Zen 3).
                 let mut kept = best;
-                std::arch::asm!("/* {0} */", inout(ymm_reg) kept, options(pure, nomem, nostack, preserves_flags));
+                std::arch::asm!(
+                    "/* {0} */",
+                    inout(ymm_reg) kept,
+                    options(pure, nomem, nostack, preserves_flags)
+                );
                 _mm256_storeu_pd(
                     run.t.as_mut_ptr().add(k),
                     _mm256_blendv_pd(kept, depth, better),
