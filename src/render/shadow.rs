@@ -18,10 +18,12 @@
 //! (`CellQuery::occluded`; 75.6k of a VIS frame's 99k shadowed queries ended there, counted
 //! with 384 cells). A whole triangle whose lowest point lies above every cell it reaches is lit
 //! without a query per point ([`ShadowGrid::clear_over`]; it spared 43 % of the bench frame's
-//! Sun queries). On x86-64 the listed triangles that reach above the point are tested four at a
-//! time in SSE (`sse::hits`), lane by lane the scalar test's operations, so the same answers
+//! Sun queries). On x86-64 a list's heights are compared with the point's four at a time, and
+//! the listed triangles that reach above the point are tested four at a time in SSE
+//! (`sse::hits`), lane by lane the scalar test's operations, so the same answers
 //! (`tests::four_lane_test_answers_as_the_scalar_test`) without its early exits' mispredicted
-//! branches.
+//! branches. (A lit point's scan on the bench frame reads 46 heights, 5 of them above it: the
+//! heights are kept apart from the triangle indices, and read four to a compare.)
 //!
 //! The grid is built in parallel and comes out the same for any number of threads: chunks of
 //! triangles give their footprints and row runs in the mesh's order, and bands of cell rows fill
@@ -35,6 +37,7 @@ use rayon::prelude::*;
 
 use super::bvh::{Ray, Tri};
 use super::mesh::Mesh;
+use crate::num::{larger, smaller};
 
 /// Cells across the larger side of the projected scene (at most). Fewer cells mean fewer
 /// entries to build each frame and longer lists to read: 192 rendered the VIS bench frame
@@ -55,12 +58,16 @@ pub struct ShadowGrid {
     inv_cell: f64,
     nx: usize,
     ny: usize,
-    /// Where each cell's blockers start in `blockers` (`nx·ny + 1` offsets).
+    /// Where each cell's blockers start in `heights` and `ids` (`nx·ny + 1` offsets).
     start: Vec<u32>,
-    /// Per cell, every triangle a ray starting in the cell could meet, as (the triangle's
-    /// highest `w` over the cells such a ray may cross, rounded up to `f32`; mesh triangle
-    /// index), in the mesh's order (sorting them by height costs more than it saves).
-    blockers: Vec<(f32, u32)>,
+    /// Per cell, every triangle a ray starting in the cell could meet, in the mesh's order
+    /// (sorting them by height cost more to build than it saved: 1.7 ms of one thread's time
+    /// more on the bench frame's Sun grid): its highest `w` over the cells such a ray may
+    /// cross, rounded up to `f32`, then [`LIST_PAD`] entries of −∞ so that four heights can be
+    /// read from any list's place; and apart from the heights (which a query reads all of),
+    /// the mesh triangle indices (which it reads for the few that reach above the point).
+    heights: Vec<f32>,
+    ids: Vec<u32>,
     /// Per cell, the highest of its blockers' heights (−∞ for none): a point above it is clear
     /// without reading the list.
     top: Vec<f32>,
@@ -68,10 +75,18 @@ pub struct ShadowGrid {
     margin: f64,
 }
 
+/// Heights past the last list's end, so that a read of four from any list's place stays
+/// within the array.
+const LIST_PAD: usize = 3;
+
 /// What the grid knows about one point: its cell's blockers and how high one must reach.
 #[derive(Clone, Copy, Debug)]
 pub(super) struct CellQuery<'a> {
-    list: &'a [(f32, u32)],
+    /// The list's heights and, after its `len`, up to [`LIST_PAD`] more (of the next lists,
+    /// or the padding).
+    heights: &'a [f32],
+    ids: &'a [u32],
+    len: usize,
     top: f32,
     limit: f64,
 }
@@ -107,22 +122,32 @@ impl CellQuery<'_> {
         }
         #[cfg(target_arch = "x86_64")]
         {
-            // The triangles that reach above the point, four at a time in SSE, in the list's
-            // order: the first that meets the ray is the one a scan one by one stops at.
+            // The triangles that reach above the point, found four heights at a time (a lit
+            // point's scan of the bench frame's Sun grid reads 46 heights, of which 5 reach
+            // above it) and tested four at a time, in the list's order: the first that meets the
+            // ray is the one a scan one by one stops at.
             let mut batch = [0u32; 4];
             let mut n = 0;
-            for &(h, id) in self.list {
-                if h >= limit {
-                    batch[n] = id;
+            let mut k = 0;
+            while k < self.len {
+                let mut above = sse::at_least(&self.heights[k..k + 4], limit);
+                // Only the list's own heights (the last four may reach past its end).
+                if self.len - k < 4 {
+                    above &= (1 << (self.len - k)) - 1;
+                }
+                while above != 0 {
+                    batch[n] = self.ids[k + above.trailing_zeros() as usize];
+                    above &= above - 1;
                     n += 1;
                     if n == 4 {
-                        if let Some(k) = sse::first_hit(ray, tris, &batch) {
-                            *last = batch[k];
+                        if let Some(j) = sse::first_hit(ray, tris, &batch) {
+                            *last = batch[j];
                             return true;
                         }
                         n = 0;
                     }
                 }
+                k += 4;
             }
             first_meeting(ray, tris, batch[..n].iter().copied(), last)
         }
@@ -130,7 +155,9 @@ impl CellQuery<'_> {
         first_meeting(
             ray,
             tris,
-            self.list.iter().filter(|b| b.0 >= limit).map(|b| b.1),
+            (self.heights[..self.len].iter().zip(self.ids))
+                .filter(|b| *b.0 >= limit)
+                .map(|b| *b.1),
             last,
         )
     }
@@ -167,6 +194,17 @@ mod sse {
     use std::arch::x86_64::*;
 
     use super::super::bvh::{Ray, Tri};
+
+    /// Bit `k` set when `h[k] >= limit` (of the first four of `h`; ordered, false for a NaN, as
+    /// the scalar comparison).
+    #[inline]
+    pub(super) fn at_least(h: &[f32], limit: f32) -> u32 {
+        assert!(h.len() >= 4, "four heights to read");
+        // SAFETY: SSE is part of x86-64; four f32 are read from a slice that holds them.
+        unsafe {
+            _mm_movemask_ps(_mm_cmpge_ps(_mm_loadu_ps(h.as_ptr()), _mm_set1_ps(limit))) as u32
+        }
+    }
 
     /// The lowest `k` with `tris[batch[k]]` met by `ray`, if any.
     #[inline]
@@ -263,6 +301,9 @@ struct Footprint {
     plane: Option<(f64, f64, f64)>,
     /// The projected corners `(a, b)`.
     corners: [(f64, f64); 3],
+    /// Per edge `k` (from corner `k` to the next), `da/db` along it: where it crosses a row's
+    /// border (a horizontal edge never crosses one, and its value is never read).
+    slopes: [f64; 3],
 }
 
 /// How far off its triangle rounding may put a point computed on it, m
@@ -273,6 +314,10 @@ pub const ON_TRIANGLE_SLACK_M: f64 = 1e-6;
 /// Slack on the distance from a triangle's projection within which cells list it, m: far
 /// above the rounding of the projection (≈ 1e-15 m) and of `f32` ray tests (≈ 1 µm at 10 m).
 const FOOTPRINT_SLACK_M: f64 = 1e-5;
+
+/// Slack on a plane's height over a cell, m: far above the rounding of the sums that give it
+/// (≈ 1e-15 m at 10 m), so the listed height is never below the plane's.
+const HEIGHT_SLACK_M: f64 = 1e-9;
 
 impl Footprint {
     /// The footprint of the triangle with projected corners `c` (`(a, b, w)` each) on grid `g`:
@@ -297,37 +342,60 @@ impl Footprint {
                 (gu, gv, c[0].2 - gu * c[0].0 - gv * c[0].1)
             });
         let (origin, cell, drift) = (g.origin, g.cell, g.drift);
+        // The quotients are positive (the grid's origin lies more than `drift` beyond every
+        // triangle), so truncation is the floor.
+        let (i0, i1, j0, j1) = (
+            ((u0 - drift - origin.0) / cell) as usize,
+            (((u1 + drift - origin.0) / cell) as usize).min(g.nx - 1),
+            ((v0 - drift - origin.1) / cell) as usize,
+            (((v1 + drift - origin.1) / cell) as usize).min(g.ny - 1),
+        );
+        let corners = c.map(|(a, b, _)| (a, b));
+        // Only a footprint that `row` trims reads its edges' slopes.
+        let slopes = if i1 - i0 < 2 || j1 - j0 < 2 {
+            [0.0; 3]
+        } else {
+            std::array::from_fn(|k| {
+                let (p, q) = (corners[k], corners[(k + 1) % 3]);
+                (q.0 - p.0) / (q.1 - p.1)
+            })
+        };
         Self {
-            i0: ((u0 - drift - origin.0) / cell).floor() as usize,
-            i1: (((u1 + drift - origin.0) / cell).floor() as usize).min(g.nx - 1),
-            j0: ((v0 - drift - origin.1) / cell).floor() as usize,
-            j1: (((v1 + drift - origin.1) / cell).floor() as usize).min(g.ny - 1),
+            i0,
+            i1,
+            j0,
+            j1,
             wmax,
             plane,
-            corners: c.map(|(a, b, _)| (a, b)),
+            corners,
+            slopes,
         }
     }
 
-    /// The highest `w` the triangle reaches over cell `(i, j)` widened by `drift` (where a ray
-    /// from the cell may go), rounded up to `f32`: the plane's maximum there is at one of the
-    /// widened cell's corners (and never above the triangle's highest corner), with a hair of
-    /// slack for rounding.
-    fn height_over(&self, i: usize, j: usize, g: &Geometry) -> f32 {
-        let height = match self.plane {
+    /// The highest `w` the triangle reaches over the cells of row `j` from column `i0` on,
+    /// each widened by `drift` (where a ray from the cell may go): `(first, step)`, the height
+    /// over column `i0 + n` being at most `first + n·step` (and never above the triangle's
+    /// highest corner, [`Self::height`]). The plane's maximum over a widened cell is at one of
+    /// its corners; the sums' rounding (the step's included, over a row's few hundred cells
+    /// at most) is far below [`HEIGHT_SLACK_M`].
+    fn row_heights(&self, i0: usize, j: usize, g: &Geometry) -> (f64, f64) {
+        match self.plane {
             Some((gu, gv, h)) => {
-                let cu = g.origin.0 + i as f64 * g.cell - g.drift;
+                let cu = g.origin.0 + i0 as f64 * g.cell - g.drift;
                 let cv = g.origin.1 + j as f64 * g.cell - g.drift;
                 let hu = if gu > 0.0 { cu + g.span } else { cu };
                 let hv = if gv > 0.0 { cv + g.span } else { cv };
-                (gu * hu + gv * hv + h + 1e-9).min(self.wmax)
+                (gu * hu + gv * hv + h + HEIGHT_SLACK_M, gu * g.cell)
             }
-            None => self.wmax,
-        };
-        let mut h32 = height as f32;
-        if (h32 as f64) < height {
-            h32 = h32.next_up();
+            None => (self.wmax, 0.0),
         }
-        h32
+    }
+
+    /// The height listed for column `i0 + n` of a row with [`Self::row_heights`] `(first,
+    /// step)`: the plane's bound, capped at the highest corner, rounded up to `f32`.
+    #[inline]
+    fn height(&self, (first, step): (f64, f64), n: usize) -> f32 {
+        round_up_f32(smaller(first + n as f64 * step, self.wmax))
     }
 
     /// The columns `i0..=i1` of cell row `j` within `drift` (L∞, plus the slack) of the
@@ -349,25 +417,41 @@ impl Footprint {
         for k in 0..3 {
             let (p, q) = (c[k], c[(k + 1) % 3]);
             if (lo..=hi).contains(&p.1) {
-                a0 = a0.min(p.0);
-                a1 = a1.max(p.0);
+                a0 = smaller(a0, p.0);
+                a1 = larger(a1, p.0);
             }
             for edge in [lo, hi] {
                 if (p.1 - edge) * (q.1 - edge) < 0.0 {
-                    let a = p.0 + (edge - p.1) * (q.0 - p.0) / (q.1 - p.1);
-                    a0 = a0.min(a);
-                    a1 = a1.max(a);
+                    let a = p.0 + (edge - p.1) * self.slopes[k];
+                    a0 = smaller(a0, a);
+                    a1 = larger(a1, a);
                 }
             }
         }
         if a0 > a1 {
             return None;
         }
-        // Truncation is the floor here: the grid's origin lies beyond every triangle.
-        let i0 = (((a0 - pad - origin.0) / cell).max(0.0) as usize).max(self.i0);
-        let i1 = (((a1 + pad - origin.0) / cell).max(0.0) as usize).min(self.i1);
+        // Truncation is the floor here: the grid's origin lies beyond every triangle. (A
+        // product by `1/cell` may round a column's border either way: far within the slack.)
+        let i0 = (((a0 - pad - origin.0) * g.inv_cell).max(0.0) as usize).max(self.i0);
+        let i1 = (((a1 + pad - origin.0) * g.inv_cell).max(0.0) as usize).min(self.i1);
         (i0 <= i1).then_some((i0, i1))
     }
+}
+
+/// `x` rounded up to `f32`: the least `f32` not below it (for finite `x` within `f32`'s
+/// range), without the branch of a compare and `next_up`, which went either way about as
+/// often in the grid's fill.
+#[inline]
+fn round_up_f32(x: f64) -> f32 {
+    // Adding zero turns −0.0 into +0.0, so that a step up from zero goes to the positive side.
+    let r = x as f32 + 0.0;
+    let bits = r.to_bits();
+    let below = ((r as f64) < x) as u32;
+    // A step up: the magnitude grows by one unit in the last place for a positive number and
+    // shrinks by one for a negative one (`1` or `−1` in two's complement).
+    let step = 1u32.wrapping_sub((bits >> 31) << 1);
+    f32::from_bits(bits.wrapping_add(below.wrapping_mul(step)))
 }
 
 /// Where a grid's cells lie: the corner of cell (0, 0), the cells' side, the drift of a ray
@@ -376,6 +460,7 @@ impl Footprint {
 struct Geometry {
     origin: (f64, f64),
     cell: f64,
+    inv_cell: f64,
     drift: f64,
     span: f64,
     nx: usize,
@@ -451,6 +536,7 @@ impl ShadowGrid {
         let geometry = Geometry {
             origin,
             cell,
+            inv_cell: 1.0 / cell,
             drift,
             span: cell + 2.0 * drift,
             nx,
@@ -509,22 +595,26 @@ impl ShadowGrid {
         // The entries, in parallel over bands of cell rows: a band's cells, and their entries,
         // are contiguous, so each task owns its part of both; each takes the runs on its rows
         // in the mesh's order, so every cell's list is in the mesh's order.
-        let mut blockers = vec![(0f32, 0u32); start[nx * ny] as usize];
+        let entries = start[nx * ny] as usize;
+        let mut heights = vec![f32::NEG_INFINITY; entries + LIST_PAD];
+        let mut ids = vec![0u32; entries];
         let mut top = vec![f32::NEG_INFINITY; nx * ny];
         let mut parts = Vec::with_capacity(FILL_BANDS);
-        let (mut rest, mut rest_top) = (&mut blockers[..], &mut top[..]);
+        let (mut rest_h, mut rest_id, mut rest_top) =
+            (&mut heights[..entries], &mut ids[..], &mut top[..]);
         for j0 in (0..ny).step_by(band_rows) {
             let j1 = (j0 + band_rows).min(ny);
             let first = start[j0 * nx];
-            let (b, tail) =
-                std::mem::take(&mut rest).split_at_mut((start[j1 * nx] - first) as usize);
+            let len = (start[j1 * nx] - first) as usize;
+            let (h, tail_h) = std::mem::take(&mut rest_h).split_at_mut(len);
+            let (id, tail_id) = std::mem::take(&mut rest_id).split_at_mut(len);
             let (t, tail_top) = std::mem::take(&mut rest_top).split_at_mut((j1 - j0) * nx);
-            (rest, rest_top) = (tail, tail_top);
-            parts.push((parts.len(), j0..j1, first, b, t));
+            (rest_h, rest_id, rest_top) = (tail_h, tail_id, tail_top);
+            parts.push((parts.len(), j0..j1, first, h, id, t));
         }
         parts
             .into_par_iter()
-            .for_each(|(band, rows, first, blockers, top)| {
+            .for_each(|(band, rows, first, heights, ids, top)| {
                 let base = rows.start * nx;
                 let mut fill: Vec<u32> = start[base..rows.end * nx]
                     .iter()
@@ -533,14 +623,17 @@ impl ShadowGrid {
                 for chunk in &chunks {
                     for r in &chunk.runs[band] {
                         let (id, f) = &chunk.footprints[r.footprint as usize];
-                        let j = r.j as usize;
-                        for i in r.i0 as usize..r.i1 as usize + 1 {
-                            let c = j * nx + i - base;
-                            let h32 = f.height_over(i, j, &geometry);
+                        let (j, i0) = (r.j as usize, r.i0 as usize);
+                        let row_h = f.row_heights(i0, j, &geometry);
+                        let row = j * nx - base;
+                        for (n, i) in (i0..r.i1 as usize + 1).enumerate() {
+                            let c = row + i;
+                            let h32 = f.height(row_h, n);
                             let slot = &mut fill[c];
-                            blockers[*slot as usize] = (h32, *id);
+                            heights[*slot as usize] = h32;
+                            ids[*slot as usize] = *id;
                             *slot += 1;
-                            top[c] = top[c].max(h32);
+                            top[c] = larger(top[c], h32);
                         }
                     }
                 }
@@ -554,7 +647,8 @@ impl ShadowGrid {
             nx,
             ny,
             start,
-            blockers,
+            heights,
+            ids,
             top,
             margin,
         }
@@ -562,7 +656,7 @@ impl ShadowGrid {
 
     /// How many (cell, triangle) entries the grid holds.
     pub fn entries(&self) -> usize {
-        self.blockers.len()
+        self.ids.len()
     }
 
     /// The blockers of `p`'s cell and the height below which they cannot stop a ray from it;
@@ -581,8 +675,11 @@ impl ShadowGrid {
             return None;
         }
         let c = j * self.nx + i;
+        let (s, e) = (self.start[c] as usize, self.start[c + 1] as usize);
         Some(CellQuery {
-            list: &self.blockers[self.start[c] as usize..self.start[c + 1] as usize],
+            heights: &self.heights[s..e + LIST_PAD],
+            ids: &self.ids[s..e],
+            len: e - s,
             top: self.top[c],
             limit: w - self.margin,
         })
@@ -858,5 +955,40 @@ mod tests {
         }
         println!("{lanes} lanes, {hits} hits");
         assert!(hits > lanes / 20, "the cases must include hits");
+    }
+
+    /// [`super::round_up_f32`] is the least `f32` not below its argument, as the compare and
+    /// `next_up` it replaced give (equal as numbers: it says +0.0 where they said −0.0): random
+    /// heights of every sign and size the grid meets, `f32` values themselves and their
+    /// neighbours in `f64`, and zeros.
+    #[test]
+    fn rounding_up_to_f32_gives_the_least_f32_not_below() {
+        let reference = |x: f64| {
+            let r = x as f32;
+            if (r as f64) < x { r.next_up() } else { r }
+        };
+        let mut rng = ChaCha8Rng::seed_from_u64(23);
+        let mut xs = vec![0.0, -0.0, 1e-300, -1e-300, 1.0, -1.0, f32::MAX as f64];
+        for _ in 0..200_000 {
+            let x: f64 = rng.random_range(-1.0..1.0) * 10f64.powi(rng.random_range(-12..4));
+            let f = x as f32 as f64;
+            xs.extend([x, f, f.next_up(), f.next_down()]);
+        }
+        let mut stepped = 0;
+        for &x in &xs {
+            let (got, want) = (super::round_up_f32(x), reference(x));
+            assert!(
+                got == want && got as f64 >= x,
+                "{x:e}: {got:e}, want {want:e}"
+            );
+            stepped += usize::from(got != x as f32);
+        }
+        // Both ways are taken many times: a step up from the nearest `f32` (half the random
+        // heights and every `f32`'s upper neighbour), and none.
+        assert!(
+            stepped > 250_000 && xs.len() - stepped > 400_000,
+            "{stepped} of {}",
+            xs.len()
+        );
     }
 }
