@@ -384,29 +384,76 @@ impl<'a> Rasterizer<'a> {
         out.tris.resize(len, NO_HIT);
         #[cfg(target_arch = "x86_64")]
         let avx2 = std::arch::is_x86_feature_detected!("avx2");
-        for &(ti, y, lo, hi) in &out.spans {
-            let t = &self.tris[ti as usize];
-            let (row_lo, _, row_start) = out.rows[y as usize - by];
-            let first = row_start + (lo as usize - row_lo) * samples;
-            let len = (hi as usize + 1 - lo as usize) * samples;
-            // Whole lanes: at most three past the row's last sample, within the padding.
-            let end = first + len.next_multiple_of(LANES);
-            let run = Run {
-                len,
-                u: &out.us[first..end],
-                v: &out.vs[first..end],
-                dx: &out.dxs[first..end],
-                dy: &out.dys[first..end],
-                t: &mut out.ts[first..end],
-                tri: &mut out.tris[first..end],
-            };
+        let Band {
+            rows,
+            us,
+            vs,
+            dxs,
+            dys,
+            ts,
+            tris,
+            spans,
+            ..
+        } = out;
+        let mut lanes = Lanes {
+            u: us,
+            v: vs,
+            dx: dxs,
+            dy: dys,
+            t: ts,
+            tri: tris,
+        };
+        // Where a row's samples lie in the arrays: the first, and how many.
+        let place = |&(_, y, lo, hi): &(u32, u32, u32, u32)| {
+            let (row_lo, _, row_start) = rows[y as usize - by];
+            (
+                row_start + (lo as usize - row_lo) * samples,
+                (hi as usize + 1 - lo as usize) * samples,
+            )
+        };
+        // A triangle's rows are consecutive: one call for all of them, which sets up the
+        // triangle's constants once (a triangle of the bench frame has ≈ 13 rows of ≈ 2 pixels).
+        for rows in spans.chunk_by(|a, b| a.0 == b.0) {
+            let t = &self.tris[rows[0].0 as usize];
             #[cfg(target_arch = "x86_64")]
             if avx2 {
                 // SAFETY: the CPU supports AVX2 (checked above).
-                unsafe { avx2::span(t, run) };
+                unsafe { avx2::spans(t, rows.iter().map(place), &mut lanes) };
                 continue;
             }
-            span(t, run);
+            for row in rows {
+                let (first, len) = place(row);
+                span(t, lanes.run(first, len));
+            }
+        }
+    }
+}
+
+/// A band's sample arrays (positions, ray directions, nearest hits so far), for cutting
+/// [`Run`]s from.
+struct Lanes<'a> {
+    u: &'a [f64],
+    v: &'a [f64],
+    dx: &'a [f64],
+    dy: &'a [f64],
+    t: &'a mut [f64],
+    tri: &'a mut [u32],
+}
+
+impl Lanes<'_> {
+    /// The run of `len` samples from `first`, reaching on to whole [`LANES`] (at most three
+    /// past the row's last sample, within the padding).
+    #[inline]
+    fn run(&mut self, first: usize, len: usize) -> Run<'_> {
+        let end = first + len.next_multiple_of(LANES);
+        Run {
+            len,
+            u: &self.u[first..end],
+            v: &self.v[first..end],
+            dx: &self.dx[first..end],
+            dy: &self.dy[first..end],
+            t: &mut self.t[first..end],
+            tri: &mut self.tri[first..end],
         }
     }
 }
@@ -430,7 +477,7 @@ struct Run<'a> {
 
 /// Triangle `t` against a run of samples: where a sample passes its edge tests, faces it and
 /// finds it nearer than its hit so far (ties to the lower index, so the order of work does not
-/// matter), `t` becomes its hit. The reference for [`avx2::span`].
+/// matter), `t` becomes its hit. The reference for `avx2::span`.
 fn span(t: &Projected, run: Run<'_>) {
     let [(a0, b0, c0), (a1, b1, c1), (a2, b2, c2)] = t.edge_fns;
     let (n, d) = (t.n, t.d);
@@ -466,7 +513,7 @@ fn span(t: &Projected, run: Run<'_>) {
 mod avx2 {
     use std::arch::x86_64::*;
 
-    use super::{LANES, NO_HIT, Projected, Run};
+    use super::{LANES, Lanes, NO_HIT, Projected, Run};
 
     /// A mask of four 64-bit lanes as a mask of four 32-bit lanes (for the triangle indices).
     #[inline]
@@ -478,10 +525,69 @@ mod avx2 {
         ))
     }
 
+    /// A triangle's constants in every lane.
+    #[derive(Clone, Copy)]
+    struct Broadcast {
+        edges: [(__m256d, __m256d, __m256d); 3],
+        n: (__m256d, __m256d, __m256d),
+        d: __m256d,
+        id: __m128i,
+    }
+
+    impl Broadcast {
+        #[inline]
+        #[target_feature(enable = "avx2")]
+        fn new(t: &Projected) -> Self {
+            Self {
+                edges: t
+                    .edge_fns
+                    .map(|(a, b, c)| (_mm256_set1_pd(a), _mm256_set1_pd(b), _mm256_set1_pd(c))),
+                n: (
+                    _mm256_set1_pd(t.n.x),
+                    _mm256_set1_pd(t.n.y),
+                    _mm256_set1_pd(t.n.z),
+                ),
+                d: _mm256_set1_pd(t.d),
+                id: _mm_set1_epi32(t.id as i32),
+            }
+        }
+    }
+
+    /// [`super::span`] of triangle `t` over its rows' runs `(first, len)` of `lanes`, in one call: the
+    /// triangle's constants are set up once, not once a row.
+    ///
+    /// SAFETY (caller): the CPU supports AVX2.
+    #[target_feature(enable = "avx2")]
+    pub(super) unsafe fn spans(
+        t: &Projected,
+        runs: impl Iterator<Item = (usize, usize)>,
+        lanes: &mut Lanes<'_>,
+    ) {
+        let b = Broadcast::new(t);
+        for (first, len) in runs {
+            // SAFETY: AVX2 as the caller ensures; `Lanes::run` gives arrays of whole lanes.
+            unsafe { run(&b, lanes.run(first, len)) };
+        }
+    }
+
+    /// [`super::span`] in AVX2, for one run (the tests' entry; the band takes [`spans`]).
+    ///
     /// SAFETY (caller): the CPU supports AVX2; the run's arrays have one length, at least
     /// `run.len` rounded up to whole [`LANES`].
+    #[cfg(test)]
     #[target_feature(enable = "avx2")]
     pub(super) unsafe fn span(t: &Projected, run: Run<'_>) {
+        // SAFETY: as the caller ensures.
+        unsafe { self::run(&Broadcast::new(t), run) }
+    }
+
+    /// [`super::span`] with the triangle's constants set up.
+    ///
+    /// SAFETY (caller): the CPU supports AVX2; the run's arrays have one length, at least
+    /// `run.len` rounded up to whole [`LANES`].
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    unsafe fn run(b: &Broadcast, run: Run<'_>) {
         let len = run.len;
         let whole = len.next_multiple_of(LANES);
         assert!(
@@ -497,16 +603,12 @@ mod avx2 {
             .all(|&l| l >= whole),
             "a run's arrays must hold its whole lanes"
         );
-        let edges = t
-            .edge_fns
-            .map(|(a, b, c)| (_mm256_set1_pd(a), _mm256_set1_pd(b), _mm256_set1_pd(c)));
-        let (nx, ny, nz) = (
-            _mm256_set1_pd(t.n.x),
-            _mm256_set1_pd(t.n.y),
-            _mm256_set1_pd(t.n.z),
-        );
-        let d = _mm256_set1_pd(t.d);
-        let id = _mm_set1_epi32(t.id as i32);
+        let Broadcast {
+            edges,
+            n: (nx, ny, nz),
+            d,
+            id,
+        } = *b;
         let no_hit = _mm_set1_epi32(NO_HIT as i32);
         let zero = _mm256_setzero_pd();
         let lanes = _mm256_set_epi64x(3, 2, 1, 0);
