@@ -212,8 +212,9 @@ impl Cone {
         };
         let one_minus_cos = r2 * (1.0 - self.cos_max);
         let cos = 1.0 - one_minus_cos;
-        // sin² = (1 − cos)(1 + cos), over r for the unit azimuth.
-        let sin_over_r = (one_minus_cos * (2.0 - one_minus_cos) / r2).sqrt();
+        // sin² = (1 − cos)(1 + cos), over r² for the unit azimuth: (1 − cos)/r² is
+        // `1 − cos_max` itself, so no division.
+        let sin_over_r = ((1.0 - self.cos_max) * (2.0 - one_minus_cos)).sqrt();
         let (u, w) = self.frame;
         cos * self.axis + sin_over_r * (x * u + y * w)
     }
