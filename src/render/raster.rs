@@ -347,16 +347,15 @@ impl<'a> Rasterizer<'a> {
             let vs = &mut out.vs.spare_capacity_mut()[..total];
             let mut i = 0;
             for (yy, row) in out.rows.iter().enumerate() {
-                for x in row.0..row.1 {
-                    sampler.pixel(x, by + yy);
-                    for s in 0..samples {
-                        let (rng, u, v) = sampler.sample(s as u32);
-                        rngs[i].write(rng);
-                        us[i].write(u);
-                        vs[i].write(v);
-                        i += 1;
-                    }
-                }
+                let len = (row.1 - row.0) * samples;
+                let span = i..i + len;
+                sampler.row(
+                    (row.0, row.1, by + yy),
+                    &mut rngs[span.clone()],
+                    &mut us[span.clone()],
+                    &mut vs[span],
+                );
+                i += len;
             }
             assert_eq!(i, total, "every sample of the band written");
         }

@@ -200,15 +200,20 @@ pub struct SurfaceHit {
 /// Counter-based random numbers for one sample: a stream of uniforms in [0, 1) that depends
 /// only on (seed, pixel, sample).
 #[derive(Clone, Copy, Debug)]
+#[repr(transparent)]
 pub struct SampleRng {
     state: u64,
 }
 
+/// The golden-ratio increment of SplitMix64, [`SampleRng`]'s step.
+const GOLDEN: u64 = 0x9e37_79b9_7f4a_7c15;
+/// SplitMix64's finaliser's two multipliers.
+const MIX: [u64; 2] = [0xbf58_476d_1ce4_e5b9, 0x94d0_49bb_1331_11eb];
+
 /// SplitMix64's finaliser: a bijective mixing of 64 bits, for deriving seeds.
 pub fn mix64(mut z: u64) -> u64 {
-    // SplitMix64's finaliser.
-    z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+    z = (z ^ (z >> 30)).wrapping_mul(MIX[0]);
+    z = (z ^ (z >> 27)).wrapping_mul(MIX[1]);
     z ^ (z >> 31)
 }
 
@@ -230,13 +235,13 @@ impl SampleRng {
     /// [`Self::new`] from the seed's and the pixel's hashes, computed once for many samples.
     fn from_hashes(seed_hash: u64, pixel_hash: u64, sample: u64) -> Self {
         Self {
-            state: mix64(seed_hash ^ pixel_hash ^ sample.wrapping_mul(0x9e37_79b9_7f4a_7c15)),
+            state: mix64(seed_hash ^ pixel_hash ^ sample.wrapping_mul(GOLDEN)),
         }
     }
 
     /// The next uniform number in [0, 1).
     pub fn uniform(&mut self) -> f64 {
-        self.state = self.state.wrapping_add(0x9e37_79b9_7f4a_7c15);
+        self.state = self.state.wrapping_add(GOLDEN);
         // Below 2⁵³, so the signed conversion (one instruction) is exact.
         ((mix64(self.state) >> 11) as i64) as f64 * (1.0 / (1u64 << 53) as f64)
     }
@@ -390,6 +395,45 @@ impl<'a> PixelSampler<'a> {
         }
     }
 
+    /// Every sample of pixels `x0..x1` of row `y` in order (samples innermost): each one's
+    /// stream after its jitter and its jittered position, into the first `(x1 − x0)·n` places
+    /// of `rngs`, `us` and `vs` (asserted to be there). The same as [`Self::pixel`] and
+    /// [`Self::sample`] one by one, bit for bit; with `n` a square, on a CPU with AVX2, four
+    /// samples at a time (`avx2::row`).
+    pub(super) fn row(
+        &mut self,
+        (x0, x1, y): (usize, usize, usize),
+        rngs: &mut [std::mem::MaybeUninit<SampleRng>],
+        us: &mut [std::mem::MaybeUninit<f64>],
+        vs: &mut [std::mem::MaybeUninit<f64>],
+    ) {
+        let total = (x1 - x0) * self.n as usize;
+        assert!(
+            rngs.len() >= total && us.len() >= total && vs.len() >= total,
+            "room for the row's samples"
+        );
+        let mut done = 0;
+        #[cfg(target_arch = "x86_64")]
+        if self.square && std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU supports AVX2 (checked); the arrays hold `total` (asserted).
+            done = unsafe { avx2::row(self, (x0, y), total, rngs, us, vs) };
+        }
+        // The rest one by one, from the pixel of sample `done` on.
+        let n = self.n as usize;
+        let mut i = done;
+        for x in x0 + done / n..x1 {
+            self.pixel(x, y);
+            for s in (i - (x - x0) * n) as u32..self.n {
+                let (rng, u, v) = self.sample(s);
+                rngs[i].write(rng);
+                us[i].write(u);
+                vs[i].write(v);
+                i += 1;
+            }
+        }
+        assert_eq!(i, total, "every sample of the row written");
+    }
+
     /// The random stream of sample `s` of the current pixel after its jitter, and the jittered
     /// pixel position.
     #[inline]
@@ -405,6 +449,146 @@ impl<'a> PixelSampler<'a> {
             self.scale,
         );
         (rng, self.xy.0 as f64 + du, self.xy.1 as f64 + dv)
+    }
+}
+
+/// [`PixelSampler::row`] four samples at a time for a square sample count: SplitMix64's
+/// finaliser on four 64-bit lanes (each 64-bit product from three 32-bit ones, AVX2 having
+/// no 64-bit multiply), and the 53-bit draws turned into `f64` exactly (two 32-bit halves
+/// through the `2⁵²` bias, where AVX2 has no 64-bit conversion), so every lane ends with
+/// the scalar code's numbers.
+#[cfg(target_arch = "x86_64")]
+mod avx2 {
+    use std::arch::x86_64::*;
+    use std::mem::MaybeUninit;
+
+    use super::{GOLDEN, MIX, PixelSampler, SampleRng};
+
+    /// The low 64 bits of `a·c` in each lane.
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    fn mul64(a: __m256i, c: u64) -> __m256i {
+        let (lo, hi) = (
+            _mm256_set1_epi64x((c & 0xffff_ffff) as i64),
+            _mm256_set1_epi64x((c >> 32) as i64),
+        );
+        let cross = _mm256_add_epi64(
+            _mm256_mul_epu32(_mm256_srli_epi64::<32>(a), lo),
+            _mm256_mul_epu32(a, hi),
+        );
+        _mm256_add_epi64(_mm256_mul_epu32(a, lo), _mm256_slli_epi64::<32>(cross))
+    }
+
+    /// [`super::mix64`] in each lane.
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    fn mix64(z: __m256i) -> __m256i {
+        let z = mul64(_mm256_xor_si256(z, _mm256_srli_epi64::<30>(z)), MIX[0]);
+        let z = mul64(_mm256_xor_si256(z, _mm256_srli_epi64::<27>(z)), MIX[1]);
+        _mm256_xor_si256(z, _mm256_srli_epi64::<31>(z))
+    }
+
+    /// [`SampleRng::uniform`]'s number from the state already stepped: `(mix64(state) >> 11)
+    /// · 2⁻⁵³`, the 53-bit integer converted as its high 21 and low 32 bits, each exact
+    /// through the `2⁵²` bias, and summed exactly.
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    fn uniform(state: __m256i) -> __m256d {
+        let bits = _mm256_srli_epi64::<11>(mix64(state));
+        let bias = _mm256_set1_epi64x(0x4330_0000_0000_0000);
+        let two52 = _mm256_set1_pd((1u64 << 52) as f64);
+        let half = |x: __m256i| _mm256_sub_pd(_mm256_castsi256_pd(_mm256_or_si256(x, bias)), two52);
+        let lo = half(_mm256_and_si256(bits, _mm256_set1_epi64x(0xffff_ffff)));
+        let hi = half(_mm256_srli_epi64::<32>(bits));
+        _mm256_mul_pd(
+            _mm256_add_pd(_mm256_mul_pd(hi, _mm256_set1_pd(4_294_967_296.0)), lo),
+            _mm256_set1_pd(1.0 / (1u64 << 53) as f64),
+        )
+    }
+
+    /// The row's samples from the first in groups of four; returns how many it wrote (a
+    /// multiple of four: the rest is left to the caller).
+    ///
+    /// SAFETY (caller): the CPU supports AVX2; `sampler` has a square sample count; the three
+    /// arrays hold `total` samples.
+    #[target_feature(enable = "avx2")]
+    pub(super) unsafe fn row(
+        sampler: &PixelSampler<'_>,
+        (x0, y): (usize, usize),
+        total: usize,
+        rngs: &mut [MaybeUninit<SampleRng>],
+        us: &mut [MaybeUninit<f64>],
+        vs: &mut [MaybeUninit<f64>],
+    ) -> usize {
+        let n = sampler.n as usize;
+        let m = sampler.m as f64;
+        let seed_hash = _mm256_set1_epi64x(sampler.seed_hash as i64);
+        let (one, two) = (
+            _mm256_set1_epi64x(GOLDEN as i64),
+            _mm256_set1_epi64x(GOLDEN.wrapping_mul(2) as i64),
+        );
+        let half = _mm256_set1_pd(0.5);
+        let first_pixel = (y * sampler.width + x0) as u64;
+        // The pixel (from the row's first) and the sample of lane 0.
+        let (mut p, mut s) = (0, 0);
+        let mut i = 0;
+        while i + 4 <= total {
+            // Each lane's pixel index, sample, column and the sample's cell.
+            let l: [(u64, u64, f64, f64, f64); 4] = std::array::from_fn(|_| {
+                let (ci, cj) = sampler.cells[s];
+                let lane = (first_pixel + p as u64, s as u64, (x0 + p) as f64, ci, cj);
+                s += 1;
+                if s == n {
+                    (p, s) = (p + 1, 0);
+                }
+                lane
+            });
+            let pixel_hash = mix64(_mm256_set_epi64x(
+                l[3].0.wrapping_add(1) as i64,
+                l[2].0.wrapping_add(1) as i64,
+                l[1].0.wrapping_add(1) as i64,
+                l[0].0.wrapping_add(1) as i64,
+            ));
+            let sample = _mm256_set_epi64x(
+                l[3].1.wrapping_mul(GOLDEN) as i64,
+                l[2].1.wrapping_mul(GOLDEN) as i64,
+                l[1].1.wrapping_mul(GOLDEN) as i64,
+                l[0].1.wrapping_mul(GOLDEN) as i64,
+            );
+            let state = mix64(_mm256_xor_si256(
+                _mm256_xor_si256(seed_hash, pixel_hash),
+                sample,
+            ));
+            let (a, b) = (
+                uniform(_mm256_add_epi64(state, one)),
+                uniform(_mm256_add_epi64(state, two)),
+            );
+            let cell = |f: fn(&(u64, u64, f64, f64, f64)) -> f64| {
+                _mm256_set_pd(f(&l[3]), f(&l[2]), f(&l[1]), f(&l[0]))
+            };
+            // The jitter as `jitter` takes it: `(cell + draw)·(1/m) − ½`, or over `m`.
+            let offset = |c: __m256d, draw: __m256d| {
+                let x = _mm256_add_pd(c, draw);
+                let x = match sampler.scale {
+                    Some(r) => _mm256_mul_pd(x, _mm256_set1_pd(r)),
+                    None => _mm256_div_pd(x, _mm256_set1_pd(m)),
+                };
+                _mm256_sub_pd(x, half)
+            };
+            let u = _mm256_add_pd(cell(|l| l.2), offset(cell(|l| l.3), a));
+            let v = _mm256_add_pd(_mm256_set1_pd(y as f64), offset(cell(|l| l.4), b));
+            let rng = _mm256_add_epi64(state, two);
+            assert!(i + 4 <= rngs.len() && i + 4 <= us.len() && i + 4 <= vs.len());
+            // SAFETY: four places from `i`, within each array (asserted); `SampleRng` is a
+            // transparent `u64`, and `MaybeUninit` has its type's layout.
+            unsafe {
+                _mm256_storeu_si256(rngs.as_mut_ptr().add(i) as *mut __m256i, rng);
+                _mm256_storeu_pd(us.as_mut_ptr().add(i) as *mut f64, u);
+                _mm256_storeu_pd(vs.as_mut_ptr().add(i) as *mut f64, v);
+            }
+            i += 4;
+        }
+        i
     }
 }
 
@@ -690,7 +874,61 @@ mod tests {
     use rand::{Rng, SeedableRng};
     use rand_chacha::ChaCha8Rng;
 
-    use super::PixelMean;
+    use super::{PixelMean, PixelSampler, Sampling};
+
+    /// A row's samples from [`PixelSampler::row`] (four at a time in AVX2 for square counts)
+    /// are those of [`PixelSampler::pixel`] and [`PixelSampler::sample`] one by one, bit for
+    /// bit: streams and positions, for square and other counts, rows of every length from 0
+    /// (so every tail after the groups of four), anywhere in images of several widths.
+    #[test]
+    fn a_rows_samples_are_the_samples_one_by_one() {
+        let mut rng = ChaCha8Rng::seed_from_u64(11);
+        let mut compared = 0;
+        for n in [1, 2, 3, 4, 5, 9, 16] {
+            for _ in 0..80 {
+                let sampling = Sampling {
+                    samples_per_pixel: n,
+                    seed: rng.random(),
+                };
+                let width = rng.random_range(64..3000);
+                let x0 = rng.random_range(0..width - 40);
+                let x1 = x0 + rng.random_range(0..40);
+                let y = rng.random_range(0..3000);
+                let total = (x1 - x0) * n as usize;
+                let mut one_by_one = PixelSampler::new(&sampling, width);
+                let mut want = Vec::new();
+                for x in x0..x1 {
+                    one_by_one.pixel(x, y);
+                    want.extend((0..n).map(|s| one_by_one.sample(s)));
+                }
+                let mut rngs = vec![std::mem::MaybeUninit::uninit(); total];
+                let mut us = vec![std::mem::MaybeUninit::uninit(); total];
+                let mut vs = vec![std::mem::MaybeUninit::uninit(); total];
+                PixelSampler::new(&sampling, width).row((x0, x1, y), &mut rngs, &mut us, &mut vs);
+                for (i, (r, u, v)) in want.into_iter().enumerate() {
+                    // SAFETY: `row` writes every one of the row's places (it asserts so).
+                    let got = unsafe {
+                        (
+                            rngs[i].assume_init(),
+                            us[i].assume_init(),
+                            vs[i].assume_init(),
+                        )
+                    };
+                    assert!(
+                        got.0.state == r.state
+                            && got.1.to_bits() == u.to_bits()
+                            && got.2.to_bits() == v.to_bits(),
+                        "n {n}, pixel {} of {x0}..{x1}, sample {}: {got:?}, want {:?}",
+                        x0 + i / n as usize,
+                        i % n as usize,
+                        (r, u, v)
+                    );
+                    compared += 1;
+                }
+            }
+        }
+        assert!(compared > 50_000, "{compared} samples compared");
+    }
 
     /// The pixel mean must be the quotient itself, bit for bit, for every sample count: a product
     /// by `1/n` for powers of two (exact there) and the division for the others (where the
