@@ -16,6 +16,29 @@
 //! vistir builds its scene's hierarchy once, outside the timed loop, so warm is the like-for-like
 //! figure; the earlier tables below are cold.
 //!
+//! 2026-12-23 (fourth session), at 0997bb0 (pass A) and 31f0c59 (pass B and the paired
+//! rounds): the shadow grid's build and list scan cheaper, one AVX2 call per triangle for all
+//! of its rows, the Sun-disc sample without a division, a row's sample streams four at a time
+//! in AVX2; the bench frame's images bit-identical throughout. The host was slow and unsteady
+//! all session (the profiling harness's 1-spp frame, 13 ms on the quiet host, took 15.6–21.3 ms),
+//! so besides two passes as above, paired rounds alternated the profiling harness (the same frame,
+//! Sun only, 30 frames' median before and after) with one warm Cycles job (its renders after
+//! the first), so that each ratio is taken within ≈ 15 s:
+//!
+//! | VIS 1024², Sun only | vistir | Cycles warm | Cycles cold | warm / vistir |
+//! |---|---|---|---|---|
+//! | 1 spp, pass A | 14.6 ms | 379 ms | 481 ms | 26.0× |
+//! | 1 spp, pass B | 17.6 ms | 258 ms | 394 ms | 14.6× |
+//! | 1 spp, 8 paired rounds | 15.6–21.3 ms | 284–436 ms | | 15.6–22.2×, median 16.7× |
+//! | 4 spp, pass A | 43.6 ms | 1446 ms | 1307 ms | 33.2× |
+//! | 4 spp, pass B | 44.3 ms | 1181 ms | 898 ms | 26.7× |
+//! | 4 spp, 4 paired rounds | 43.4–57.8 ms | 914–1346 ms | | 16.1–27.4×, median 22.7× |
+//!
+//! The passes disagree by a factor of 1.8 at 1 spp because the two programs slowed unequally
+//! with the host; the paired rounds put 1 spp at ≈ 17× and 4 spp at ≈ 23×, as on the quiet
+//! host before these changes. callgrind (one thread, Sun only, 1 spp, 7 frames and start-up):
+//! 2,090.7 M instructions at 5fae89b, 2,013.9 M at 31f0c59.
+//!
 //! 2026-12-23 (third session), at 80f725c: the edge tests' masked store gone (LLVM had turned
 //! the blend back into one; on this Zen 3 its wait was 30 % of the step), the rays' divisions
 //! and lengths in passes of their own, the pixel mean as a product, the samples written in
