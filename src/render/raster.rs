@@ -394,7 +394,9 @@ impl<'a> Rasterizer<'a> {
             spans,
             ..
         } = out;
-        let mut lanes = Lanes {
+        // All of the band's samples, to take each row's run from.
+        let mut lanes = Run {
+            len: us.len(),
             u: us,
             v: vs,
             dx: dxs,
@@ -422,37 +424,8 @@ impl<'a> Rasterizer<'a> {
             }
             for row in rows {
                 let (first, len) = place(row);
-                span(t, lanes.run(first, len));
+                span(t, lanes.part(first, len));
             }
-        }
-    }
-}
-
-/// A band's sample arrays (positions, ray directions, nearest hits so far), for cutting
-/// [`Run`]s from.
-struct Lanes<'a> {
-    u: &'a [f64],
-    v: &'a [f64],
-    dx: &'a [f64],
-    dy: &'a [f64],
-    t: &'a mut [f64],
-    tri: &'a mut [u32],
-}
-
-impl Lanes<'_> {
-    /// The run of `len` samples from `first`, reaching on to whole [`LANES`] (at most three
-    /// past the row's last sample, within the padding).
-    #[inline]
-    fn run(&mut self, first: usize, len: usize) -> Run<'_> {
-        let end = first + len.next_multiple_of(LANES);
-        Run {
-            len,
-            u: &self.u[first..end],
-            v: &self.v[first..end],
-            dx: &self.dx[first..end],
-            dy: &self.dy[first..end],
-            t: &mut self.t[first..end],
-            tri: &mut self.tri[first..end],
         }
     }
 }
@@ -472,6 +445,25 @@ struct Run<'a> {
     dy: &'a [f64],
     t: &'a mut [f64],
     tri: &'a mut [u32],
+}
+
+impl Run<'_> {
+    /// The run of `len` of these samples from `first`, its arrays reaching on to whole
+    /// [`LANES`] (for a row of a band's run, at most three past the row's last sample, within
+    /// the band's padding).
+    #[inline]
+    fn part(&mut self, first: usize, len: usize) -> Run<'_> {
+        let end = first + len.next_multiple_of(LANES);
+        Run {
+            len,
+            u: &self.u[first..end],
+            v: &self.v[first..end],
+            dx: &self.dx[first..end],
+            dy: &self.dy[first..end],
+            t: &mut self.t[first..end],
+            tri: &mut self.tri[first..end],
+        }
+    }
 }
 
 /// Triangle `t` against a run of samples: where a sample passes its edge tests, faces it and
@@ -512,7 +504,7 @@ fn span(t: &Projected, run: Run<'_>) {
 mod avx2 {
     use std::arch::x86_64::*;
 
-    use super::{LANES, Lanes, NO_HIT, Projected, Run};
+    use super::{LANES, NO_HIT, Projected, Run};
 
     /// A mask of four 64-bit lanes as a mask of four 32-bit lanes (for the triangle indices).
     #[inline]
@@ -560,12 +552,12 @@ mod avx2 {
     pub(super) unsafe fn spans(
         t: &Projected,
         runs: impl Iterator<Item = (usize, usize)>,
-        lanes: &mut Lanes<'_>,
+        lanes: &mut Run<'_>,
     ) {
         let b = Broadcast::new(t);
         for (first, len) in runs {
-            // SAFETY: AVX2 as the caller ensures; `Lanes::run` gives arrays of whole lanes.
-            unsafe { run(&b, lanes.run(first, len)) };
+            // SAFETY: AVX2 as the caller ensures; `Run::part` gives arrays of whole lanes.
+            unsafe { run(&b, lanes.part(first, len)) };
         }
     }
 
