@@ -394,9 +394,10 @@ impl<'a> Rasterizer<'a> {
             spans,
             ..
         } = out;
-        // All of the band's samples, to take each row's run from.
+        // All of the band's samples, to take each row's run from (the arrays reach on through
+        // the padding).
         let mut lanes = Run {
-            len: us.len(),
+            len: total,
             u: us,
             v: vs,
             dx: dxs,

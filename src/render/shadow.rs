@@ -82,11 +82,10 @@ const LIST_PAD: usize = 3;
 /// What the grid knows about one point: its cell's blockers and how high one must reach.
 #[derive(Clone, Copy, Debug)]
 pub(super) struct CellQuery<'a> {
-    /// The list's heights and, after its `len`, up to [`LIST_PAD`] more (of the next lists,
-    /// or the padding).
+    /// The list's heights and, after its own (as many as `ids`), up to [`LIST_PAD`] more (of
+    /// the next lists, or the padding).
     heights: &'a [f32],
     ids: &'a [u32],
-    len: usize,
     top: f32,
     limit: f64,
 }
@@ -116,10 +115,7 @@ impl CellQuery<'_> {
             return true;
         }
         // `h as f64 >= limit` exactly when `h >= limit` rounded up to `f32`.
-        let mut limit = self.limit as f32;
-        if (limit as f64) < self.limit {
-            limit = limit.next_up();
-        }
+        let limit = round_up_f32(self.limit);
         #[cfg(target_arch = "x86_64")]
         {
             // The triangles that reach above the point, found four heights at a time (a lit
@@ -128,12 +124,13 @@ impl CellQuery<'_> {
             // ray is the one a scan one by one stops at.
             let mut batch = [0u32; 4];
             let mut n = 0;
+            let len = self.ids.len();
             let mut k = 0;
-            while k < self.len {
+            while k < len {
                 let mut above = sse::at_least(&self.heights[k..k + 4], limit);
                 // Only the list's own heights (the last four may reach past its end).
-                if self.len - k < 4 {
-                    above &= (1 << (self.len - k)) - 1;
+                if len - k < 4 {
+                    above &= (1 << (len - k)) - 1;
                 }
                 while above != 0 {
                     batch[n] = self.ids[k + above.trailing_zeros() as usize];
@@ -155,7 +152,7 @@ impl CellQuery<'_> {
         first_meeting(
             ray,
             tris,
-            (self.heights[..self.len].iter().zip(self.ids))
+            (self.heights.iter().zip(self.ids))
                 .filter(|b| *b.0 >= limit)
                 .map(|b| *b.1),
             last,
@@ -351,16 +348,7 @@ impl Footprint {
             (((v1 + drift - origin.1) / cell) as usize).min(g.ny - 1),
         );
         let corners = c.map(|(a, b, _)| (a, b));
-        // Only a footprint that `row` trims reads its edges' slopes.
-        let slopes = if i1 - i0 < 2 || j1 - j0 < 2 {
-            [0.0; 3]
-        } else {
-            std::array::from_fn(|k| {
-                let (p, q) = (corners[k], corners[(k + 1) % 3]);
-                (q.0 - p.0) / (q.1 - p.1)
-            })
-        };
-        Self {
+        let mut f = Self {
             i0,
             i1,
             j0,
@@ -368,8 +356,22 @@ impl Footprint {
             wmax,
             plane,
             corners,
-            slopes,
+            slopes: [0.0; 3],
+        };
+        // Only a footprint that `row` trims reads its edges' slopes.
+        if !f.narrow() {
+            f.slopes = std::array::from_fn(|k| {
+                let (p, q) = (corners[k], corners[(k + 1) % 3]);
+                (q.0 - p.0) / (q.1 - p.1)
+            });
         }
+        f
+    }
+
+    /// Too few cells across (fewer than three either way) for the triangle's shape to leave
+    /// any of its range's cells out: [`Self::row`] takes the whole range.
+    fn narrow(&self) -> bool {
+        self.i1 - self.i0 < 2 || self.j1 - self.j0 < 2
     }
 
     /// The highest `w` the triangle reaches over the cells of row `j` from column `i0` on,
@@ -402,8 +404,7 @@ impl Footprint {
     /// triangle's projection, or `None`: the triangle's extent in `a` over the row's strip of
     /// `b` widened by `drift`, widened by `drift` in turn.
     fn row(&self, j: usize, g: &Geometry) -> Option<(usize, usize)> {
-        // Too few cells across for the shape to leave any out.
-        if self.i1 - self.i0 < 2 || self.j1 - self.j0 < 2 {
+        if self.narrow() {
             return Some((self.i0, self.i1));
         }
         let (origin, cell) = (g.origin, g.cell);
@@ -679,7 +680,6 @@ impl ShadowGrid {
         Some(CellQuery {
             heights: &self.heights[s..e + LIST_PAD],
             ids: &self.ids[s..e],
-            len: e - s,
             top: self.top[c],
             limit: w - self.margin,
         })

@@ -529,6 +529,10 @@ mod avx2 {
         );
         let half = _mm256_set1_pd(0.5);
         let first_pixel = (y * sampler.width + x0) as u64;
+        assert!(
+            total <= rngs.len() && total <= us.len() && total <= vs.len(),
+            "room for the row's samples"
+        );
         // The pixel (from the row's first) and the sample of lane 0.
         let (mut p, mut s) = (0, 0);
         let mut i = 0;
@@ -578,9 +582,9 @@ mod avx2 {
             let u = _mm256_add_pd(cell(|l| l.2), offset(cell(|l| l.3), a));
             let v = _mm256_add_pd(_mm256_set1_pd(y as f64), offset(cell(|l| l.4), b));
             let rng = _mm256_add_epi64(state, two);
-            assert!(i + 4 <= rngs.len() && i + 4 <= us.len() && i + 4 <= vs.len());
-            // SAFETY: four places from `i`, within each array (asserted); `SampleRng` is a
-            // transparent `u64`, and `MaybeUninit` has its type's layout.
+            // SAFETY: four places from `i`, within `total` and so within each array (asserted
+            // before the loop); `SampleRng` is a transparent `u64`, and `MaybeUninit` has its
+            // type's layout.
             unsafe {
                 _mm256_storeu_si256(rngs.as_mut_ptr().add(i) as *mut __m256i, rng);
                 _mm256_storeu_pd(us.as_mut_ptr().add(i) as *mut f64, u);
