@@ -33,10 +33,12 @@
 //! | 4 spp, pass A | 43.6 ms | 1446 ms | 1307 ms | 33.2× |
 //! | 4 spp, pass B | 44.3 ms | 1181 ms | 898 ms | 26.7× |
 //! | 4 spp, 4 paired rounds | 43.4–57.8 ms | 914–1346 ms | | 16.1–27.4×, median 22.7× |
+//! | 1 spp, 8 paired rounds at ed38383, host quieter | 12.5–15.8 ms | 234–294 ms | | 16.9–22.4×, median 18.5× |
+//! | 4 spp, 4 paired rounds at ed38383, host quieter | 34.2–40.2 ms | 809–899 ms | | 21.4–26.1×, median 24.1× |
 //!
 //! The passes disagree by a factor of 1.8 at 1 spp because the two programs slowed unequally
-//! with the host; the paired rounds put 1 spp at ≈ 17× and 4 spp at ≈ 23×, as on the quiet
-//! host before these changes. callgrind (one thread, Sun only, 1 spp, 7 frames and start-up):
+//! with the host; the paired rounds put 1 spp at ≈ 17× on the slow host and ≈ 18.5× once it
+//! had quietened (Cycles back to 234–294 ms, near its quiet 227 ms), and 4 spp at 23–24×. callgrind (one thread, Sun only, 1 spp, 7 frames and start-up):
 //! 2,090.7 M instructions at 5fae89b, 2,013.9 M at 31f0c59.
 //!
 //! 2026-12-23 (third session), at 80f725c: the edge tests' masked store gone (LLVM had turned
