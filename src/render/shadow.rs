@@ -3,16 +3,19 @@
 //!
 //! Project the mesh along the light's direction `ŝ` onto a grid in the plane across it. A ray
 //! from a point towards any direction in the cone climbs in `w = p·ŝ` and drifts across at most
-//! the cone's tangent times the scene's depth (plus the ray's start offset), `drift` metres. So
-//! each cell lists every triangle that could block a ray starting in it: with back-face culling
-//! only triangles facing away from the light (`n·ŝ` below `sin` of the cone's radius) can, and
-//! only those whose projection comes within `drift` of the cell (row by row of cells, the
-//! triangle's extent over the row's strip); with each, the highest `w` its plane reaches over
-//! the cell widened by `drift`, and per cell the highest of these. A point is shadowed exactly
+//! the cone's tangent times its climb (plus the ray's start offset); to reach a triangle it
+//! climbs at most from the scene's lowest `w` to the triangle's highest, so each triangle has
+//! its own `drift` metres (a low one less than a high one: on the bench frame's Sun grid this
+//! cut the entries from 136k to 102k). So each cell lists every triangle that could block a ray
+//! starting in it: with back-face culling only triangles facing away from the light (`n·ŝ`
+//! below `sin` of the cone's radius) can, and only those whose projection comes within their
+//! `drift` of the cell (row by row of cells, the triangle's extent over the row's strip); with
+//! each, the highest `w` its plane reaches over the cell widened by its `drift`, and per cell
+//! the highest of these. A point is shadowed exactly
 //! when one of its cell's triangles that reaches above it (by more than the start offset) meets
 //! its ray, by the same `f32` Möller–Trumbore test the hierarchy uses; so the answer is the
-//! hierarchy's (`tests::grid_answers_as_the_hierarchy`: no disagreement in 18,002 rays), and a
-//! point above its cell's highest blocker is lit without reading the list (6,652 of 10,403 lit
+//! hierarchy's (`tests::grid_answers_as_the_hierarchy`: no disagreement in 27,149 rays), and a
+//! point above its cell's highest blocker is lit without reading the list (7,419 of 15,143 lit
 //! points in `tests::clear_is_never_said_of_a_shadowed_point`). Neighbouring points are mostly
 //! shadowed by the same triangle, so the caller's last blocker is tried first
 //! (`CellQuery::occluded`; 75.6k of a VIS frame's 99k shadowed queries ended there, counted
@@ -294,6 +297,11 @@ struct Footprint {
     j0: usize,
     j1: usize,
     wmax: f64,
+    /// How far across a ray may drift before it reaches the triangle, m: the cone's tangent
+    /// times the most it can climb to get there, from the scene's lowest point to the
+    /// triangle's highest, plus the ray's start offset (at most that of a ray climbing the
+    /// scene's whole depth, for which the grid's border leaves room).
+    drift: f64,
     /// `w = gu·a + gv·b + h` when the triangle is not seen edge-on.
     plane: Option<(f64, f64, f64)>,
     /// The projected corners `(a, b)`.
@@ -318,9 +326,10 @@ const HEIGHT_SLACK_M: f64 = 1e-9;
 
 impl Footprint {
     /// The footprint of the triangle with projected corners `c` (`(a, b, w)` each) on grid `g`:
-    /// the cells within `drift` of its bounds (a ray from any of them may reach it).
+    /// the cells within its `drift` of its bounds (a ray from any of them may reach it).
     fn new(c: [(f64, f64, f64); 3], g: &Geometry) -> Self {
         let wmax = c[0].2.max(c[1].2).max(c[2].2);
+        let drift = (wmax - g.low) * g.tan + g.margin;
         let (u0, u1) = (
             c[0].0.min(c[1].0).min(c[2].0),
             c[0].0.max(c[1].0).max(c[2].0),
@@ -338,7 +347,7 @@ impl Footprint {
                 let gv = (du1 * dw2 - du2 * dw1) / det;
                 (gu, gv, c[0].2 - gu * c[0].0 - gv * c[0].1)
             });
-        let (origin, cell, drift) = (g.origin, g.cell, g.drift);
+        let (origin, cell) = (g.origin, g.cell);
         // The quotients are positive (the grid's origin lies more than `drift` beyond every
         // triangle), so truncation is the floor.
         let (i0, i1, j0, j1) = (
@@ -354,6 +363,7 @@ impl Footprint {
             j0,
             j1,
             wmax,
+            drift,
             plane,
             corners,
             slopes: [0.0; 3],
@@ -375,7 +385,7 @@ impl Footprint {
     }
 
     /// The highest `w` the triangle reaches over the cells of row `j` from column `i0` on,
-    /// each widened by `drift` (where a ray from the cell may go): `(first, step)`, the height
+    /// each widened by the footprint's `drift` (where a ray from the cell may go to reach it): `(first, step)`, the height
     /// over column `i0 + n` being at most `first + n·step` (and never above the triangle's
     /// highest corner, [`Self::height`]). The plane's maximum over a widened cell is at one of
     /// its corners; the sums' rounding (the step's included, over a row's few hundred cells
@@ -383,10 +393,11 @@ impl Footprint {
     fn row_heights(&self, i0: usize, j: usize, g: &Geometry) -> (f64, f64) {
         match self.plane {
             Some((gu, gv, h)) => {
-                let cu = g.origin.0 + i0 as f64 * g.cell - g.drift;
-                let cv = g.origin.1 + j as f64 * g.cell - g.drift;
-                let hu = if gu > 0.0 { cu + g.span } else { cu };
-                let hv = if gv > 0.0 { cv + g.span } else { cv };
+                let cu = g.origin.0 + i0 as f64 * g.cell - self.drift;
+                let cv = g.origin.1 + j as f64 * g.cell - self.drift;
+                let span = g.cell + 2.0 * self.drift;
+                let hu = if gu > 0.0 { cu + span } else { cu };
+                let hv = if gv > 0.0 { cv + span } else { cv };
                 (gu * hu + gv * hv + h + HEIGHT_SLACK_M, gu * g.cell)
             }
             None => (self.wmax, 0.0),
@@ -408,7 +419,7 @@ impl Footprint {
             return Some((self.i0, self.i1));
         }
         let (origin, cell) = (g.origin, g.cell);
-        let pad = g.drift + FOOTPRINT_SLACK_M;
+        let pad = self.drift + FOOTPRINT_SLACK_M;
         let (lo, hi) = (
             origin.1 + j as f64 * cell - pad,
             origin.1 + (j + 1) as f64 * cell + pad,
@@ -455,17 +466,18 @@ fn round_up_f32(x: f64) -> f32 {
     f32::from_bits(bits.wrapping_add(below.wrapping_mul(step)))
 }
 
-/// Where a grid's cells lie: the corner of cell (0, 0), the cells' side, the drift of a ray
-/// across it and the side of a cell widened by the drift each way, m, and the cells across and
-/// down.
+/// Where a grid's cells lie: the corner of cell (0, 0) and the cells' side, m, and the cells
+/// across and down; with what a footprint's drift comes from: the scene's lowest `w`, m, the
+/// tangent of the cone's radius and the ray's start offset, m.
 struct Geometry {
     origin: (f64, f64),
     cell: f64,
     inv_cell: f64,
-    drift: f64,
-    span: f64,
     nx: usize,
     ny: usize,
+    low: f64,
+    tan: f64,
+    margin: f64,
 }
 
 /// A footprint's cells on one row: columns `i0..=i1` of row `j`, for footprint `footprint` of
@@ -527,7 +539,8 @@ impl ShadowGrid {
         let extent = (hi.0 - lo.0).max(hi.1 - lo.1);
         let cell = (extent / GRID_CELLS).max(MIN_CELL_M);
         // A ray climbing the whole depth of the scene drifts at most depth·tan(radius) sideways.
-        let drift = (hi.2 - lo.2) * cone_radius.tan() + margin;
+        let tan = cone_radius.tan();
+        let drift = (hi.2 - lo.2) * tan + margin;
         let reach = (drift / cell).ceil() as usize;
         let pad = 2 * reach + 1;
         let origin = (lo.0 - pad as f64 * cell, lo.1 - pad as f64 * cell);
@@ -538,10 +551,11 @@ impl ShadowGrid {
             origin,
             cell,
             inv_cell: 1.0 / cell,
-            drift,
-            span: cell + 2.0 * drift,
             nx,
             ny,
+            low: lo.2,
+            tan,
+            margin,
         };
         // With back-face culling only triangles turned away from the light can block. Chunks of
         // triangles in parallel, each with its footprints and their row runs of cells (most
@@ -775,9 +789,14 @@ mod tests {
         Some((i, point_on(&mesh.corners(i), rng), n))
     }
 
+    /// A cone far wider than the Sun's disc (≈ 3°), where a ray drifts across by tens of cells
+    /// before it reaches a blocker at the model's far side: a footprint widened too little
+    /// shows up here (the disc's own drift, ≈ 2 cm, is below a cell).
+    const WIDE_CONE_RAD: f64 = 0.05;
+
     /// `body(rng, sun, cone, grid)` for each of `directions` random Sun directions and, for each,
-    /// a hard and a disc-sized cone, with the grid of both; the directions and the body's draws
-    /// come from `rng` in that order.
+    /// a hard, a disc-sized and a wide cone, with the grid of each; the directions and the
+    /// body's draws come from `rng` in that order.
     fn for_each_grid(
         scene: &Scene,
         rng: &mut ChaCha8Rng,
@@ -786,7 +805,11 @@ mod tests {
     ) {
         for _ in 0..directions {
             let sun = random_direction(rng);
-            for cone in [0.0, crate::render::vis::SUN_ANGULAR_RADIUS_RAD] {
+            for cone in [
+                0.0,
+                crate::render::vis::SUN_ANGULAR_RADIUS_RAD,
+                WIDE_CONE_RAD,
+            ] {
                 body(rng, &sun, cone, &scene.shadow_grid(&sun, cone));
             }
         }
@@ -804,7 +827,7 @@ mod tests {
     }
 
     /// "Clear" must never be said of a point the hierarchy finds shadowed: random surface points
-    /// of the CloudSat-like model, random Sun directions, hard and disc-sized cones.
+    /// of the CloudSat-like model, random Sun directions, hard, disc-sized and wide cones.
     #[test]
     fn clear_is_never_said_of_a_shadowed_point() {
         let scene = Scene::new(cloudsat());
@@ -834,9 +857,9 @@ mod tests {
     }
 
     /// The grid's answer (its listed blockers, tested exactly) must be the hierarchy's for every
-    /// ray within the cone: random surface points, random Sun directions, hard and disc-sized
-    /// cones, rays aimed anywhere in the cone. Measured: no disagreement in 18,002 rays (7,699 of
-    /// them shadowed).
+    /// ray within the cone: random surface points, random Sun directions, hard, disc-sized
+    /// and wide cones, rays aimed anywhere in the cone (half of them at its rim). Measured: no
+    /// disagreement in 27,149 rays (12,199 of them shadowed).
     #[test]
     fn grid_answers_as_the_hierarchy() {
         let scene = Scene::new(cloudsat());
@@ -848,8 +871,13 @@ mod tests {
                 let Some((_, p, n)) = sun_facing_point(&scene, sun, rng) else {
                     continue;
                 };
+                // Half of the rays at the cone's rim, where they drift farthest.
                 let (off, phi) = (
-                    rng.random_range(0.0..=0.999 * cone),
+                    if rng.random() {
+                        0.999 * cone
+                    } else {
+                        rng.random_range(0.0..=0.999 * cone)
+                    },
                     rng.random_range(0.0..std::f64::consts::TAU),
                 );
                 let aim =
@@ -867,7 +895,7 @@ mod tests {
     }
 
     /// A triangle ruled clear as a whole must hold only points the grid calls clear one by one:
-    /// random Sun directions, hard and disc-sized cones, every triangle that faces the Sun, its
+    /// random Sun directions, hard, disc-sized and wide cones, every triangle that faces the Sun, its
     /// corners (where a point's cell is decided by rounding) and points drawn on it.
     #[test]
     fn a_triangle_ruled_clear_holds_only_clear_points() {
@@ -907,6 +935,74 @@ mod tests {
         assert!(
             ruled > facing / 50,
             "the rule must take a share of the triangles"
+        );
+    }
+
+    /// A ray at the cone's rim that climbs the scene's whole depth drifts across by the most any
+    /// ray can; its blocker must still be listed in its cell. A floor at the scene's lowest `w`
+    /// and, 1 m above it, small blockers facing down, each where the rim ray from one probe point
+    /// of the floor meets its height, drifted 5 cm along the grid's own axis (so the whole drift
+    /// shows in the cells, ≈ 1 cm each); the probes' places across a cell differ, so that some
+    /// lie near the far border of theirs. Every probe must be shadowed, by the hierarchy and by
+    /// the grid. (Measured: a footprint drift 10 % short fails 17 of the 40 probes, 3 % short 4.)
+    #[test]
+    fn the_farthest_drifting_ray_finds_its_blocker() {
+        use super::super::bvh::{Bvh, Ray, Tri};
+        use super::super::mesh::Mesh;
+
+        let (height, cone, half) = (1.0, WIDE_CONE_RAD, 5e-4);
+        let dir = Vector3::z();
+        let (u, v) = crate::render::perpendicular_pair(&dir);
+        let off = 0.999 * cone;
+        let aim = off.cos() * dir + off.sin() * u;
+        let mut mesh = Mesh::default();
+        let floor = [(-1.0, -1.0), (1.0, -1.0), (1.0, 1.0), (-1.0, 1.0)]
+            .map(|(a, b)| mesh.push_vertex(a * u + b * v));
+        mesh.push_quad(floor, 0, 0);
+        let probes: Vec<Vector3<f64>> = (0..40)
+            .map(|k| (k as f64 * 3.7e-4 - 0.2) * u + (k as f64 * 0.02 - 0.4) * v)
+            .collect();
+        for p in &probes {
+            let o = p + dir * super::super::trace::SHADOW_OFFSET_M;
+            let at = o + aim * ((height - o.z) / aim.z);
+            // Wound to face down, away from the light.
+            let c = [(-half, -half), (0.0, half), (half, -half)]
+                .map(|(a, b)| mesh.push_vertex(at + a * u + b * v));
+            mesh.push_triangle(c, 0, 0);
+        }
+        let normals: Vec<Vector3<f64>> =
+            (0..mesh.triangles.len()).map(|i| mesh.normal(i)).collect();
+        assert!(
+            normals[2..].iter().all(|n| n.z < -0.999),
+            "blockers face down"
+        );
+        let tris: Vec<Tri> = (0..mesh.triangles.len())
+            .map(|i| Tri::new(&mesh, i))
+            .collect();
+        let bvh = Bvh::build(&mesh);
+        let margin = super::super::trace::SHADOW_OFFSET_M;
+        let grid = super::ShadowGrid::new(&mesh, &normals, &dir, cone, margin);
+        let missed: Vec<usize> = (probes.iter().enumerate())
+            .filter(|(_, p)| {
+                let o = *p + dir * margin;
+                let ray = Ray {
+                    origin: [o.x as f32, o.y as f32, o.z as f32],
+                    dir: [aim.x as f32, aim.y as f32, aim.z as f32],
+                    t_min: 0.0,
+                    t_max: f32::INFINITY,
+                };
+                assert!(
+                    bvh.occluded(&ray),
+                    "the rim ray from {p} must meet its blocker"
+                );
+                let cell = grid.query(p).expect("the probe lies on the grid");
+                !cell.occluded(&ray, &tris, &mut u32::MAX.clone())
+            })
+            .map(|(k, _)| k)
+            .collect();
+        assert!(
+            missed.is_empty(),
+            "the grid misses the blockers of probes {missed:?}"
         );
     }
 
