@@ -10,12 +10,15 @@
 //! starting in it: with back-face culling only triangles facing away from the light (`n·ŝ`
 //! below `sin` of the cone's radius) can, and only those whose projection comes within their
 //! `drift` of the cell (row by row of cells, the triangle's extent over the row's strip); with
-//! each, the highest `w` its plane reaches over the cell widened by its `drift`, and per cell
+//! each, the highest `w` its plane reaches over the cell widened by its `drift`, lowered by the
+//! climb a ray needs to drift across from the cell to the triangle's bounds (`1/tan` metres of
+//! climb per metre across: a cell that only the widening reaches lists the triangle far below
+//! its top; on the bench frame this took a quarter of the lit points' list scans), and per cell
 //! the highest of these. A point is shadowed exactly
 //! when one of its cell's triangles that reaches above it (by more than the start offset) meets
 //! its ray, by the same `f32` Möller–Trumbore test the hierarchy uses; so the answer is the
 //! hierarchy's (`tests::grid_answers_as_the_hierarchy`: no disagreement in 27,149 rays), and a
-//! point above its cell's highest blocker is lit without reading the list (7,419 of 15,143 lit
+//! point above its cell's highest blocker is lit without reading the list (8,882 of 15,143 lit
 //! points in `tests::clear_is_never_said_of_a_shadowed_point`). Neighbouring points are mostly
 //! shadowed by the same triangle, so the caller's last blocker is tried first
 //! (`CellQuery::occluded`; 75.6k of a VIS frame's 99k shadowed queries ended there, counted
@@ -304,8 +307,9 @@ struct Footprint {
     drift: f64,
     /// `w = gu·a + gv·b + h` when the triangle is not seen edge-on.
     plane: Option<(f64, f64, f64)>,
-    /// The projected corners `(a, b)`.
+    /// The projected corners `(a, b)`, and their bounds `(a0, a1, b0, b1)`.
     corners: [(f64, f64); 3],
+    bounds: (f64, f64, f64, f64),
     /// Per edge `k` (from corner `k` to the next), `da/db` along it: where it crosses a row's
     /// border (a horizontal edge never crosses one, and its value is never read).
     slopes: [f64; 3],
@@ -366,6 +370,7 @@ impl Footprint {
             drift,
             plane,
             corners,
+            bounds: (u0, u1, v0, v1),
             slopes: [0.0; 3],
         };
         // Only a footprint that `row` trims reads its edges' slopes.
@@ -405,10 +410,31 @@ impl Footprint {
     }
 
     /// The height listed for column `i0 + n` of a row with [`Self::row_heights`] `(first,
-    /// step)`: the plane's bound, capped at the highest corner, rounded up to `f32`.
+    /// step)`, whose cells lie `gap_v` across from the triangle's bounds (0 on the rows they
+    /// cover): the plane's bound, capped at the highest corner, less the climb that a ray
+    /// needs to drift from the cell to the triangle ([`Geometry::climb`]), rounded up to `f32`.
     #[inline]
-    fn height(&self, (first, step): (f64, f64), n: usize) -> f32 {
-        round_up_f32(smaller(first + n as f64 * step, self.wmax))
+    fn height(
+        &self,
+        (first, step): (f64, f64),
+        i0: usize,
+        n: usize,
+        gap_v: f64,
+        g: &Geometry,
+    ) -> f32 {
+        let i = i0 + n;
+        let cu = g.origin.0 + i as f64 * g.cell;
+        let (a0, a1, _, _) = self.bounds;
+        let gap_u = larger(larger(cu - a1, a0 - (cu + g.cell)), 0.0);
+        round_up_f32(smaller(first + n as f64 * step, self.wmax) - g.climb(larger(gap_u, gap_v)))
+    }
+
+    /// How far across the strip of cell row `j` lies from the triangle's bounds, m (0 when
+    /// they overlap).
+    fn gap_v(&self, j: usize, g: &Geometry) -> f64 {
+        let cv = g.origin.1 + j as f64 * g.cell;
+        let (_, _, b0, b1) = self.bounds;
+        larger(larger(cv - b1, b0 - (cv + g.cell)), 0.0)
     }
 
     /// The columns `i0..=i1` of cell row `j` within `drift` (L∞, plus the slack) of the
@@ -478,6 +504,25 @@ struct Geometry {
     low: f64,
     tan: f64,
     margin: f64,
+}
+
+impl Geometry {
+    /// How far a ray from a cell must climb before it can meet a triangle whose bounds lie
+    /// `gap` across from the cell (L∞, so at most their true distance), m: its start lies
+    /// within the start offset of the point, across and below, and from there it drifts across
+    /// at most `tan` per metre it climbs, so it meets the triangle only at heights at least
+    /// `(gap − margin)/tan` above its start. A point is blocked by the triangle only if it lies
+    /// this much below the triangle's highest point over its cell (the query's limit takes the
+    /// offset below); so that is the triangle's height listed for the cell. Less the slack, and
+    /// 0 for a hard cone (whose lists hold only triangles within the offset).
+    #[inline]
+    fn climb(&self, gap: f64) -> f64 {
+        if self.tan > 0.0 {
+            larger(gap - self.margin - FOOTPRINT_SLACK_M, 0.0) / self.tan
+        } else {
+            0.0
+        }
+    }
 }
 
 /// A footprint's cells on one row: columns `i0..=i1` of row `j`, for footprint `footprint` of
@@ -640,10 +685,11 @@ impl ShadowGrid {
                         let (id, f) = &chunk.footprints[r.footprint as usize];
                         let (j, i0) = (r.j as usize, r.i0 as usize);
                         let row_h = f.row_heights(i0, j, &geometry);
+                        let gap_v = f.gap_v(j, &geometry);
                         let row = j * nx - base;
                         for (n, i) in (i0..r.i1 as usize + 1).enumerate() {
                             let c = row + i;
-                            let h32 = f.height(row_h, n);
+                            let h32 = f.height(row_h, i0, n, gap_v, &geometry);
                             let slot = &mut fill[c];
                             heights[*slot as usize] = h32;
                             ids[*slot as usize] = *id;
@@ -944,7 +990,8 @@ mod tests {
     /// of the floor meets its height, drifted 5 cm along the grid's own axis (so the whole drift
     /// shows in the cells, ≈ 1 cm each); the probes' places across a cell differ, so that some
     /// lie near the far border of theirs. Every probe must be shadowed, by the hierarchy and by
-    /// the grid. (Measured: a footprint drift 10 % short fails 17 of the 40 probes, 3 % short 4.)
+    /// the grid. (Measured: a footprint drift 10 % short fails 17 of the 40 probes, 3 % short 4; a
+    /// climb taken off the listed heights 3 % too large ([`super::Geometry::climb`]) fails 4.)
     #[test]
     fn the_farthest_drifting_ray_finds_its_blocker() {
         use super::super::bvh::{Bvh, Ray, Tri};
