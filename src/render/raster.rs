@@ -370,19 +370,24 @@ impl<'a> Rasterizer<'a> {
         out.us.extend([0.0; LANES - 1]);
         out.vs.extend([0.0; LANES - 1]);
         // The rays' directions and lengths in passes of their own: their divisions and square
-        // roots are independent of one another, so the compiler does them two at a time (SSE2,
-        // the same correctly rounded results), where in the loop above each waited on its
-        // sample's hashes.
+        // roots are independent of one another, so the compiler does them several at a time (the
+        // same correctly rounded results), where in the loop above each waited on its sample's
+        // hashes.
         let len = out.us.len();
-        out.dxs.extend(out.us.iter().map(|&u| (u - k.cx) / k.fx));
-        out.dys.extend(out.vs.iter().map(|&v| (v - k.cy) / k.fy));
-        out.inv_lens.extend(
-            (out.dxs.iter().zip(&out.dys)).map(|(&dx, &dy)| 1.0 / (dx * dx + dy * dy + 1.0).sqrt()),
-        );
-        out.ts.resize(len, 0.0);
-        out.tris.resize(len, NO_HIT);
         #[cfg(target_arch = "x86_64")]
         let avx2 = std::arch::is_x86_feature_detected!("avx2");
+        let dirs = (&out.us[..], &out.vs[..], &mut out.dxs, &mut out.dys);
+        #[cfg(target_arch = "x86_64")]
+        if avx2 {
+            // SAFETY: the CPU supports AVX2, and so AVX (checked above).
+            unsafe { avx2::directions(k, dirs, &mut out.inv_lens) };
+        } else {
+            directions(k, dirs, &mut out.inv_lens);
+        }
+        #[cfg(not(target_arch = "x86_64"))]
+        directions(k, dirs, &mut out.inv_lens);
+        out.ts.resize(len, 0.0);
+        out.tris.resize(len, NO_HIT);
         let Band {
             rows,
             us,
@@ -429,6 +434,22 @@ impl<'a> Rasterizer<'a> {
             }
         }
     }
+}
+
+/// The camera rays of sample positions `(us, vs)`: their directions `((u − cx)/fx, (v −
+/// cy)/fy, 1)` appended to `(dxs, dys)` and their inverse lengths to `inv_lens` (each
+/// written once, with no clearing first).
+#[inline(always)]
+fn directions(
+    k: &Intrinsics,
+    (us, vs, dxs, dys): (&[f64], &[f64], &mut Vec<f64>, &mut Vec<f64>),
+    inv_lens: &mut Vec<f64>,
+) {
+    dxs.extend(us.iter().map(|&u| (u - k.cx) / k.fx));
+    dys.extend(vs.iter().map(|&v| (v - k.cy) / k.fy));
+    inv_lens.extend(
+        (dxs.iter().zip(dys.iter())).map(|(&dx, &dy)| 1.0 / (dx * dx + dy * dy + 1.0).sqrt()),
+    );
 }
 
 /// Samples a vector step takes at once.
@@ -505,7 +526,19 @@ fn span(t: &Projected, run: Run<'_>) {
 mod avx2 {
     use std::arch::x86_64::*;
 
-    use super::{LANES, NO_HIT, Projected, Run};
+    use super::{Intrinsics, LANES, NO_HIT, Projected, Run};
+
+    /// [`super::directions`] compiled for AVX: four divisions or square roots to an
+    /// instruction instead of SSE2's two (each correctly rounded, so the same numbers; no
+    /// fused multiply-add, which Rust never forms on its own).
+    #[target_feature(enable = "avx2")]
+    pub(super) fn directions(
+        k: &Intrinsics,
+        dirs: (&[f64], &[f64], &mut Vec<f64>, &mut Vec<f64>),
+        inv_lens: &mut Vec<f64>,
+    ) {
+        super::directions(k, dirs, inv_lens);
+    }
 
     /// A mask of four 64-bit lanes as a mask of four 32-bit lanes (for the triangle indices).
     #[inline]
@@ -824,6 +857,49 @@ mod tests {
             edge_fns: [edge(rng), edge(rng), edge(rng)],
             edges: [(f64::INFINITY, 0.0, 0.0, 0); 3],
         }
+    }
+
+    /// The AVX build of the rays' directions must give the SSE2 build's numbers bit for bit:
+    /// random sample positions over a 1024² image and beyond, every length from 0 to 40 (the
+    /// vector loops' tails), and a camera whose focal lengths are not powers of two.
+    #[test]
+    fn avx_directions_match_the_baseline_build() {
+        if !std::arch::is_x86_feature_detected!("avx2") {
+            assert!(
+                !std::env::var("CI").is_ok_and(|v| v == "true"),
+                "CI=true and this machine has no AVX2: the vector path went untested"
+            );
+            println!("skipped: this CPU has no AVX2");
+            return;
+        }
+        let mut rng = ChaCha8Rng::seed_from_u64(22);
+        let k = Intrinsics {
+            fx: 2309.4827538749732,
+            fy: 2291.25,
+            cx: 511.5,
+            cy: 507.3,
+            width: 1024,
+            height: 1024,
+        };
+        let mut checked = 0;
+        for len in (0..=40).cycle().take(4100) {
+            let us: Vec<f64> = (0..len).map(|_| rng.random_range(-600.0..1600.0)).collect();
+            let vs: Vec<f64> = (0..len).map(|_| rng.random_range(-600.0..1600.0)).collect();
+            let run = |avx: bool| {
+                let (mut dx, mut dy, mut l) = (vec![], vec![], vec![]);
+                let dirs = (&us[..], &vs[..], &mut dx, &mut dy);
+                if avx {
+                    // SAFETY: AVX2 was checked above.
+                    unsafe { avx2::directions(&k, dirs, &mut l) };
+                } else {
+                    directions(&k, dirs, &mut l);
+                }
+                [dx, dy, l].map(|v| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>())
+            };
+            assert_eq!(run(true), run(false), "{len} samples");
+            checked += len;
+        }
+        assert!(checked > 80_000);
     }
 
     /// The AVX2 run must leave every sample with the scalar run's hit, bit for bit: random

@@ -494,7 +494,8 @@ fn round_up_f32(x: f64) -> f32 {
 
 /// Where a grid's cells lie: the corner of cell (0, 0) and the cells' side, m, and the cells
 /// across and down; with what a footprint's drift comes from: the scene's lowest `w`, m, the
-/// tangent of the cone's radius and the ray's start offset, m.
+/// tangent of the cone's radius (and its inverse, 0 for a hard cone) and the ray's start
+/// offset, m.
 struct Geometry {
     origin: (f64, f64),
     cell: f64,
@@ -503,6 +504,7 @@ struct Geometry {
     ny: usize,
     low: f64,
     tan: f64,
+    inv_tan: f64,
     margin: f64,
 }
 
@@ -513,15 +515,12 @@ impl Geometry {
     /// at most `tan` per metre it climbs, so it meets the triangle only at heights at least
     /// `(gap − margin)/tan` above its start. A point is blocked by the triangle only if it lies
     /// this much below the triangle's highest point over its cell (the query's limit takes the
-    /// offset below); so that is the triangle's height listed for the cell. Less the slack, and
-    /// 0 for a hard cone (whose lists hold only triangles within the offset).
+    /// offset below); so that is the triangle's height listed for the cell. Less the slack
+    /// (whose 1e-5 m, at the Sun disc's `1/tan` ≈ 215, also covers the product's rounding by
+    /// far), and 0 for a hard cone (whose lists hold only triangles within the offset).
     #[inline]
     fn climb(&self, gap: f64) -> f64 {
-        if self.tan > 0.0 {
-            larger(gap - self.margin - FOOTPRINT_SLACK_M, 0.0) / self.tan
-        } else {
-            0.0
-        }
+        larger(gap - self.margin - FOOTPRINT_SLACK_M, 0.0) * self.inv_tan
     }
 }
 
@@ -600,6 +599,7 @@ impl ShadowGrid {
             ny,
             low: lo.2,
             tan,
+            inv_tan: if tan > 0.0 { 1.0 / tan } else { 0.0 },
             margin,
         };
         // With back-face culling only triangles turned away from the light can block. Chunks of

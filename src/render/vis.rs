@@ -72,6 +72,25 @@ pub fn brdf(optics: &VisOptics, n: &Vector3<f64>, l: &Vector3<f64>, v: &Vector3<
     lobe.eval(n, l, v, nl, smith_g1(lobe.alpha2, nl))
 }
 
+/// `(√a, √b)`, both in one SSE2 instruction on x86-64 (its baseline): the same correctly
+/// rounded roots as two scalar ones, for one root's wait. The shading loop's two roots per
+/// sample otherwise queue on the one unit, and a 1-spp VIS frame's profile showed the most
+/// time of any of its lines on the instructions just after them.
+#[inline(always)]
+fn sqrt_pair(a: f64, b: f64) -> (f64, f64) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        use std::arch::x86_64::{_mm_cvtsd_f64, _mm_set_pd, _mm_sqrt_pd, _mm_unpackhi_pd};
+        // SAFETY: SSE2 is part of x86-64.
+        unsafe {
+            let r = _mm_sqrt_pd(_mm_set_pd(b, a));
+            (_mm_cvtsd_f64(r), _mm_cvtsd_f64(_mm_unpackhi_pd(r, r)))
+        }
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    (a.sqrt(), b.sqrt())
+}
+
 /// A material's [`brdf`] with its constants worked out once.
 #[derive(Clone, Copy, Debug)]
 struct Lobe {
@@ -121,9 +140,9 @@ impl Lobe {
         let c = 1.0 + l.dot(v);
         let sum = nl + nv;
         let m = sum * sum * (alpha2 - 1.0) + 2.0 * c;
-        let s = (alpha2 + (1.0 - alpha2) * nv * nv).sqrt();
+        let (s, vh) = sqrt_pair(alpha2 + (1.0 - alpha2) * nv * nv, 0.5 * c);
         let dg = 2.0 * alpha2 * g1_l * c * c / (std::f64::consts::PI * m * m * nl * (nv + s));
-        self.diffuse + fresnel(self.specular, (0.5 * c).sqrt()) * dg
+        self.diffuse + fresnel(self.specular, vh) * dg
     }
 }
 
@@ -371,6 +390,37 @@ pub fn render_vis(scene: &Scene, view: &View, light: &VisLight, sampling: &Sampl
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Both roots of the packed pair are the scalar roots, bit for bit: random magnitudes over
+    /// the whole range, and zeros, subnormals, infinity and negative inputs (NaN both ways).
+    #[test]
+    fn a_pair_of_roots_is_two_roots() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        let special = [
+            0.0,
+            -0.0,
+            5e-324,
+            2.2e-308,
+            1.0,
+            f64::INFINITY,
+            -1.0,
+            f64::NAN,
+        ];
+        let mut values: Vec<f64> = (0..20_000)
+            .map(|_| rng.random::<f64>() * 10f64.powi(rng.random_range(-300..300)))
+            .collect();
+        values.extend(special);
+        let same = |x: f64, y: f64| x.to_bits() == y.to_bits() || (x.is_nan() && y.is_nan());
+        for (k, &a) in values.iter().enumerate() {
+            let b = values[(k * 7919 + 13) % values.len()];
+            let (ra, rb) = sqrt_pair(a, b);
+            assert!(
+                same(ra, a.sqrt()) && same(rb, b.sqrt()),
+                "roots of {a:e}, {b:e}"
+            );
+        }
+    }
 
     /// The BRDF's gathered quotient (no half vector formed) equals the textbook form with the
     /// half vector, `ρ_d/π + F(v·h)·D(n·h)·G1(l)·G1(v)/(4(n·l)(n·v))`, to rounding: random
