@@ -16,23 +16,26 @@
 //! vistir builds its scene's hierarchy once, outside the timed loop, so warm is the like-for-like
 //! figure; the earlier tables below are cold.
 //!
-//! 2026-12-23 (fifth session), at 072f179: the Sun grid's footprints widened by each triangle's
-//! own drift (136k → 102k entries) and its heights over the cells that only the drift reaches
-//! lowered by the climb a ray needs to get there (lit points' list scans 17.4k → 13.1k a
-//! frame); images bit-identical. callgrind (one thread, Sun only, 1 spp) per frame: 208.2 M →
-//! 200.3 M instructions (−3.8 %). The host was slow and unsteady again (Cycles warm 259–433 ms
-//! against its quiet 227 ms). Paired rounds, each of the harness at d59d306 (before) and at
-//! 072f179 (after), one warm Cycles job, then the two again (the ratio against the mean of
-//! each build's two runs):
+//! 2026-12-23 (fifth session), at 072f179 and 634296d: the Sun grid's footprints widened by
+//! each triangle's own drift (136k → 102k entries) and its heights over the cells that only the
+//! drift reaches lowered by the climb a ray needs to get there (lit points' list scans 17.4k →
+//! 13.1k a frame); then the GGX lobe's two roots in one `sqrtpd` and the rays' directions
+//! compiled for AVX. Images bit-identical throughout. callgrind (one thread, Sun only, 1 spp)
+//! per frame: 208.2 M instructions at d59d306, 200.3 M at 072f179, 198.1 M at 634296d. Paired
+//! rounds: the profiling harness at d59d306 (before) and at the later commit (after), one warm
+//! Cycles job, then the two again; each ratio against the mean of a build's two runs:
 //!
-//! | VIS 1024², Sun only | before (d59d306) | after (072f179) |
-//! |---|---|---|
-//! | 1 spp, 16 rounds, Cycles warm 259–433 ms | 14.5–25.8×, median 18.4× | 16.0–24.8×, median 19.7× |
-//! | 4 spp, 4 rounds, Cycles warm 827–1078 ms | 23.3–24.7×, median 23.8× | 21.4–25.9×, median 24.3× |
+//! | VIS 1024², Sun only | Cycles warm | before (d59d306) | after |
+//! |---|---|---|---|
+//! | 1 spp, 16 rounds, after = 072f179 | 259–433 ms | 14.5–25.8×, median 18.4× | 16.0–24.8×, median 19.7× |
+//! | 4 spp, 4 rounds, after = 072f179 | 827–1078 ms | 23.3–24.7×, median 23.8× | 21.4–25.9×, median 24.3× |
+//! | 1 spp, 18 rounds, after = 634296d | 231–353 ms | 14.4–20.5×, median 18.9× | 18.0–24.9×, median 20.3× |
+//! | 4 spp, 4 rounds, after = 634296d | 1086–1346 ms | 22.1–27.3×, median 24.1× | 24.9–27.3×, median 26.3× |
 //!
-//! Within a round the two builds' frame times spread by ±15 % (11.9–22.3 ms at 1 spp), far
-//! more than the 3.8 % between them, so the instruction counts are the measure of the change
-//! and the rounds only place the ratio: ≈ 20× at 1 spp, not clearly above it, and ≈ 24× at 4 spp.
+//! At 634296d a 1-spp frame took 11.3–18.8 ms (11.3–12.6 ms on the quiet host, in rounds where
+//! Cycles took 231–239 ms: 19.9–21.0× there). Within a round the builds' times spread by up to
+//! ±15 %, so the instruction counts measure the changes and the rounds place the ratio: at
+//! 1 spp ≈ 20× (median 20.3×, no margin to speak of), at 4 spp ≈ 26×.
 //!
 //! 2026-12-23 (fourth session), at 0997bb0 (pass A) and 31f0c59 (pass B and the paired
 //! rounds): the shadow grid's build and list scan cheaper, one AVX2 call per triangle for all
