@@ -859,17 +859,26 @@ mod tests {
         }
     }
 
-    /// The AVX build of the rays' directions must give the SSE2 build's numbers bit for bit:
-    /// random sample positions over a 1024² image and beyond, every length from 0 to 40 (the
-    /// vector loops' tails), and a camera whose focal lengths are not powers of two.
-    #[test]
-    fn avx_directions_match_the_baseline_build() {
-        if !std::arch::is_x86_feature_detected!("avx2") {
+    /// Whether this CPU runs the AVX2 paths, for a test of them to go on; on a CPU without, a
+    /// test skips with a printed reason, and fails under `CI=true`.
+    fn avx2_to_test() -> bool {
+        let avx2 = std::arch::is_x86_feature_detected!("avx2");
+        if !avx2 {
             assert!(
                 !std::env::var("CI").is_ok_and(|v| v == "true"),
                 "CI=true and this machine has no AVX2: the vector path went untested"
             );
             println!("skipped: this CPU has no AVX2");
+        }
+        avx2
+    }
+
+    /// The AVX build of the rays' directions must give the SSE2 build's numbers bit for bit:
+    /// random sample positions over a 1024² image and beyond, every length from 0 to 40 (the
+    /// vector loops' tails), and a camera whose focal lengths are not powers of two.
+    #[test]
+    fn avx_directions_match_the_baseline_build() {
+        if !avx2_to_test() {
             return;
         }
         let mut rng = ChaCha8Rng::seed_from_u64(22);
@@ -909,12 +918,7 @@ mod tests {
     /// take: they must come back as they were.
     #[test]
     fn avx2_span_matches_the_scalar_span() {
-        if !std::arch::is_x86_feature_detected!("avx2") {
-            assert!(
-                !std::env::var("CI").is_ok_and(|v| v == "true"),
-                "CI=true and this machine has no AVX2: the vector path went untested"
-            );
-            println!("skipped: this CPU has no AVX2");
+        if !avx2_to_test() {
             return;
         }
         let mut rng = ChaCha8Rng::seed_from_u64(21);
