@@ -31,11 +31,13 @@
 //! | 4 spp, 4 rounds, after = 072f179 | 827–1078 ms | 23.3–24.7×, median 23.8× | 21.4–25.9×, median 24.3× |
 //! | 1 spp, 18 rounds, after = 634296d | 231–353 ms | 14.4–20.5×, median 18.9× | 18.0–24.9×, median 20.3× |
 //! | 4 spp, 4 rounds, after = 634296d | 1086–1346 ms | 22.1–27.3×, median 24.1× | 24.9–27.3×, median 26.3× |
+//! | 1 spp, 10 more rounds of 634296d alone | 233–320 ms | | 15.5–24.8×, median 21.2× |
 //!
 //! At 634296d a 1-spp frame took 11.3–18.8 ms (11.3–12.6 ms on the quiet host, in rounds where
 //! Cycles took 231–239 ms: 19.9–21.0× there). Within a round the builds' times spread by up to
 //! ±15 %, so the instruction counts measure the changes and the rounds place the ratio: at
-//! 1 spp ≈ 20× (median 20.3×, no margin to speak of), at 4 spp ≈ 26×.
+//! 1 spp ≈ 20× (all 28 rounds of 634296d: median 20.9×, 19 of them at 20× or more), at 4 spp
+//! ≈ 26×.
 //!
 //! 2026-12-23 (fourth session), at 0997bb0 (pass A) and 31f0c59 (pass B and the paired
 //! rounds): the shadow grid's build and list scan cheaper, one AVX2 call per triangle for all
