@@ -20,7 +20,7 @@
 //! each triangle's own drift (136k → 102k entries) and its heights over the cells that only the
 //! drift reaches lowered by the climb a ray needs to get there (lit points' list scans 17.4k →
 //! 13.1k a frame); then the GGX lobe's two roots in one `sqrtpd` and the rays' directions
-//! compiled for AVX. Images bit-identical throughout. callgrind (one thread, Sun only, 1 spp)
+//! compiled for AVX2. Images bit-identical throughout. callgrind (one thread, Sun only, 1 spp)
 //! per frame: 208.2 M instructions at d59d306, 200.3 M at 072f179, 198.1 M at 634296d. Paired
 //! rounds: the profiling harness at d59d306 (before) and at the later commit (after), one warm
 //! Cycles job, then the two again; each ratio against the mean of a build's two runs:
@@ -61,8 +61,9 @@
 //!
 //! The passes disagree by a factor of 1.8 at 1 spp because the two programs slowed unequally
 //! with the host; the paired rounds put 1 spp at ≈ 17× on the slow host and ≈ 18.5× once it
-//! had quietened (Cycles back to 234–294 ms, near its quiet 227 ms), and 4 spp at 23–24×. callgrind (one thread, Sun only, 1 spp, 7 frames and start-up):
-//! 2,090.7 M instructions at 5fae89b, 2,013.9 M at 31f0c59.
+//! had quietened (Cycles back to 234–294 ms, near its quiet 227 ms), and 4 spp at 23–24×.
+//! callgrind (one thread, Sun only, 1 spp, 7 frames and start-up): 2,090.7 M instructions at
+//! 5fae89b, 2,013.9 M at 31f0c59.
 //!
 //! 2026-12-23 (third session), at 80f725c: the edge tests' masked store gone (LLVM had turned
 //! the blend back into one; on this Zen 3 its wait was 30 % of the step), the rays' divisions

@@ -376,16 +376,17 @@ impl<'a> Rasterizer<'a> {
         let len = out.us.len();
         #[cfg(target_arch = "x86_64")]
         let avx2 = std::arch::is_x86_feature_detected!("avx2");
-        let dirs = (&out.us[..], &out.vs[..], &mut out.dxs, &mut out.dys);
+        let positions = (&out.us[..], &out.vs[..]);
+        let rays = (&mut out.dxs, &mut out.dys, &mut out.inv_lens);
         #[cfg(target_arch = "x86_64")]
         if avx2 {
-            // SAFETY: the CPU supports AVX2, and so AVX (checked above).
-            unsafe { avx2::directions(k, dirs, &mut out.inv_lens) };
+            // SAFETY: the CPU supports AVX2 (checked above).
+            unsafe { avx2::directions(k, positions, rays) };
         } else {
-            directions(k, dirs, &mut out.inv_lens);
+            directions(k, positions, rays);
         }
         #[cfg(not(target_arch = "x86_64"))]
-        directions(k, dirs, &mut out.inv_lens);
+        directions(k, positions, rays);
         out.ts.resize(len, 0.0);
         out.tris.resize(len, NO_HIT);
         let Band {
@@ -442,8 +443,8 @@ impl<'a> Rasterizer<'a> {
 #[inline(always)]
 fn directions(
     k: &Intrinsics,
-    (us, vs, dxs, dys): (&[f64], &[f64], &mut Vec<f64>, &mut Vec<f64>),
-    inv_lens: &mut Vec<f64>,
+    (us, vs): (&[f64], &[f64]),
+    (dxs, dys, inv_lens): (&mut Vec<f64>, &mut Vec<f64>, &mut Vec<f64>),
 ) {
     dxs.extend(us.iter().map(|&u| (u - k.cx) / k.fx));
     dys.extend(vs.iter().map(|&v| (v - k.cy) / k.fy));
@@ -528,16 +529,16 @@ mod avx2 {
 
     use super::{Intrinsics, LANES, NO_HIT, Projected, Run};
 
-    /// [`super::directions`] compiled for AVX: four divisions or square roots to an
+    /// [`super::directions`] compiled for AVX2: four divisions or square roots to an
     /// instruction instead of SSE2's two (each correctly rounded, so the same numbers; no
     /// fused multiply-add, which Rust never forms on its own).
     #[target_feature(enable = "avx2")]
     pub(super) fn directions(
         k: &Intrinsics,
-        dirs: (&[f64], &[f64], &mut Vec<f64>, &mut Vec<f64>),
-        inv_lens: &mut Vec<f64>,
+        positions: (&[f64], &[f64]),
+        rays: (&mut Vec<f64>, &mut Vec<f64>, &mut Vec<f64>),
     ) {
-        super::directions(k, dirs, inv_lens);
+        super::directions(k, positions, rays);
     }
 
     /// A mask of four 64-bit lanes as a mask of four 32-bit lanes (for the triangle indices).
@@ -578,8 +579,8 @@ mod avx2 {
         }
     }
 
-    /// [`super::span`] of triangle `t` over its rows' runs `(first, len)` of `lanes`, in one call: the
-    /// triangle's constants are set up once, not once a row.
+    /// [`super::span`] of triangle `t` over its rows' runs `(first, len)` of `lanes`, in one
+    /// call: the triangle's constants are set up once, not once a row.
     ///
     /// SAFETY (caller): the CPU supports AVX2.
     #[target_feature(enable = "avx2")]
@@ -896,12 +897,12 @@ mod tests {
             let vs: Vec<f64> = (0..len).map(|_| rng.random_range(-600.0..1600.0)).collect();
             let run = |avx: bool| {
                 let (mut dx, mut dy, mut l) = (vec![], vec![], vec![]);
-                let dirs = (&us[..], &vs[..], &mut dx, &mut dy);
+                let rays = (&mut dx, &mut dy, &mut l);
                 if avx {
                     // SAFETY: AVX2 was checked above.
-                    unsafe { avx2::directions(&k, dirs, &mut l) };
+                    unsafe { avx2::directions(&k, (&us, &vs), rays) };
                 } else {
-                    directions(&k, dirs, &mut l);
+                    directions(&k, (&us, &vs), rays);
                 }
                 [dx, dy, l].map(|v| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>())
             };

@@ -14,9 +14,8 @@
 //! climb a ray needs to drift across from the cell to the triangle's bounds (`1/tan` metres of
 //! climb per metre across: a cell that only the widening reaches lists the triangle far below
 //! its top; on the bench frame this took a quarter of the lit points' list scans), and per cell
-//! the highest of these. A point is shadowed exactly
-//! when one of its cell's triangles that reaches above it (by more than the start offset) meets
-//! its ray, by the same `f32` Möller–Trumbore test the hierarchy uses; so the answer is the
+//! the highest of these. A point is shadowed exactly when one of its cell's triangles that
+//! reaches above it (by more than the start offset) meets its ray, by the same `f32` Möller–Trumbore test the hierarchy uses; so the answer is the
 //! hierarchy's (`tests::grid_answers_as_the_hierarchy`: no disagreement in 27,149 rays), and a
 //! point above its cell's highest blocker is lit without reading the list (8,882 of 15,143 lit
 //! points in `tests::clear_is_never_said_of_a_shadowed_point`). Neighbouring points are mostly
@@ -390,8 +389,8 @@ impl Footprint {
     }
 
     /// The highest `w` the triangle reaches over the cells of row `j` from column `i0` on,
-    /// each widened by the footprint's `drift` (where a ray from the cell may go to reach it): `(first, step)`, the height
-    /// over column `i0 + n` being at most `first + n·step` (and never above the triangle's
+    /// each widened by the footprint's `drift` (where a ray from the cell may go to reach it):
+    /// `(first, step)`, the height over column `i0 + n` being at most `first + n·step` (and never above the triangle's
     /// highest corner, [`Self::height`]). The plane's maximum over a widened cell is at one of
     /// its corners; the sums' rounding (the step's included, over a row's few hundred cells
     /// at most) is far below [`HEIGHT_SLACK_M`].
@@ -409,7 +408,7 @@ impl Footprint {
         }
     }
 
-    /// The height listed for column `i0 + n` of a row with [`Self::row_heights`] `(first,
+    /// The height listed for column `i = i0 + n` of a row with [`Self::row_heights`] `(first,
     /// step)`, whose cells lie `gap_v` across from the triangle's bounds (0 on the rows they
     /// cover): the plane's bound, capped at the highest corner, less the climb that a ray
     /// needs to drift from the cell to the triangle ([`Geometry::climb`]), rounded up to `f32`.
@@ -417,24 +416,20 @@ impl Footprint {
     fn height(
         &self,
         (first, step): (f64, f64),
-        i0: usize,
-        n: usize,
+        (n, i): (usize, usize),
         gap_v: f64,
         g: &Geometry,
     ) -> f32 {
-        let i = i0 + n;
-        let cu = g.origin.0 + i as f64 * g.cell;
         let (a0, a1, _, _) = self.bounds;
-        let gap_u = larger(larger(cu - a1, a0 - (cu + g.cell)), 0.0);
+        let gap_u = g.gap(g.origin.0, i, (a0, a1));
         round_up_f32(smaller(first + n as f64 * step, self.wmax) - g.climb(larger(gap_u, gap_v)))
     }
 
     /// How far across the strip of cell row `j` lies from the triangle's bounds, m (0 when
     /// they overlap).
     fn gap_v(&self, j: usize, g: &Geometry) -> f64 {
-        let cv = g.origin.1 + j as f64 * g.cell;
         let (_, _, b0, b1) = self.bounds;
-        larger(larger(cv - b1, b0 - (cv + g.cell)), 0.0)
+        g.gap(g.origin.1, j, (b0, b1))
     }
 
     /// The columns `i0..=i1` of cell row `j` within `drift` (L∞, plus the slack) of the
@@ -509,6 +504,14 @@ struct Geometry {
 }
 
 impl Geometry {
+    /// How far cell `k` along one axis (cells from `origin` on) lies from the interval
+    /// `(lo, hi)` on it, m (0 when they overlap).
+    #[inline]
+    fn gap(&self, origin: f64, k: usize, (lo, hi): (f64, f64)) -> f64 {
+        let c = origin + k as f64 * self.cell;
+        larger(larger(c - hi, lo - (c + self.cell)), 0.0)
+    }
+
     /// How far a ray from a cell must climb before it can meet a triangle whose bounds lie
     /// `gap` across from the cell (L∞, so at most their true distance), m: its start lies
     /// within the start offset of the point, across and below, and from there it drifts across
@@ -689,7 +692,7 @@ impl ShadowGrid {
                         let row = j * nx - base;
                         for (n, i) in (i0..r.i1 as usize + 1).enumerate() {
                             let c = row + i;
-                            let h32 = f.height(row_h, i0, n, gap_v, &geometry);
+                            let h32 = f.height(row_h, (n, i), gap_v, &geometry);
                             let slot = &mut fill[c];
                             heights[*slot as usize] = h32;
                             ids[*slot as usize] = *id;
@@ -941,8 +944,8 @@ mod tests {
     }
 
     /// A triangle ruled clear as a whole must hold only points the grid calls clear one by one:
-    /// random Sun directions, hard, disc-sized and wide cones, every triangle that faces the Sun, its
-    /// corners (where a point's cell is decided by rounding) and points drawn on it.
+    /// random Sun directions, hard, disc-sized and wide cones, every triangle that faces the
+    /// Sun, its corners (where a point's cell is decided by rounding) and points drawn on it.
     #[test]
     fn a_triangle_ruled_clear_holds_only_clear_points() {
         let scene = Scene::new(cloudsat());
@@ -1009,8 +1012,9 @@ mod tests {
         let probes: Vec<Vector3<f64>> = (0..40)
             .map(|k| (k as f64 * 3.7e-4 - 0.2) * u + (k as f64 * 0.02 - 0.4) * v)
             .collect();
+        let margin = super::super::trace::SHADOW_OFFSET_M;
         for p in &probes {
-            let o = p + dir * super::super::trace::SHADOW_OFFSET_M;
+            let o = p + dir * margin;
             let at = o + aim * ((height - o.z) / aim.z);
             // Wound to face down, away from the light.
             let c = [(-half, -half), (0.0, half), (half, -half)]
@@ -1027,7 +1031,6 @@ mod tests {
             .map(|i| Tri::new(&mesh, i))
             .collect();
         let bvh = Bvh::build(&mesh);
-        let margin = super::super::trace::SHADOW_OFFSET_M;
         let grid = super::ShadowGrid::new(&mesh, &normals, &dir, cone, margin);
         let missed: Vec<usize> = (probes.iter().enumerate())
             .filter(|(_, p)| {
@@ -1043,7 +1046,8 @@ mod tests {
                     "the rim ray from {p} must meet its blocker"
                 );
                 let cell = grid.query(p).expect("the probe lies on the grid");
-                !cell.occluded(&ray, &tris, &mut u32::MAX.clone())
+                let mut last = u32::MAX;
+                !cell.occluded(&ray, &tris, &mut last)
             })
             .map(|(k, _)| k)
             .collect();

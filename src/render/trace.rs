@@ -209,6 +209,8 @@ pub struct SampleRng {
 const GOLDEN: u64 = 0x9e37_79b9_7f4a_7c15;
 /// SplitMix64's finaliser's two multipliers.
 const MIX: [u64; 2] = [0xbf58_476d_1ce4_e5b9, 0x94d0_49bb_1331_11eb];
+/// `2⁻⁵³`: a 53-bit draw times this is a uniform number in [0, 1).
+const UNIT_53: f64 = 1.0 / (1u64 << 53) as f64;
 
 /// SplitMix64's finaliser: a bijective mixing of 64 bits, for deriving seeds.
 pub fn mix64(mut z: u64) -> u64 {
@@ -243,7 +245,7 @@ impl SampleRng {
     pub fn uniform(&mut self) -> f64 {
         self.state = self.state.wrapping_add(GOLDEN);
         // Below 2⁵³, so the signed conversion (one instruction) is exact.
-        ((mix64(self.state) >> 11) as i64) as f64 * (1.0 / (1u64 << 53) as f64)
+        ((mix64(self.state) >> 11) as i64) as f64 * UNIT_53
     }
 }
 
@@ -462,7 +464,7 @@ mod avx2 {
     use std::arch::x86_64::*;
     use std::mem::MaybeUninit;
 
-    use super::{GOLDEN, MIX, PixelSampler, SampleRng};
+    use super::{GOLDEN, MIX, PixelSampler, SampleRng, UNIT_53};
 
     /// The low 64 bits of `a·c` in each lane.
     #[inline]
@@ -502,7 +504,7 @@ mod avx2 {
         let hi = half(_mm256_srli_epi64::<32>(bits));
         _mm256_mul_pd(
             _mm256_add_pd(_mm256_mul_pd(hi, _mm256_set1_pd(4_294_967_296.0)), lo),
-            _mm256_set1_pd(1.0 / (1u64 << 53) as f64),
+            _mm256_set1_pd(UNIT_53),
         )
     }
 
@@ -529,10 +531,6 @@ mod avx2 {
         );
         let half = _mm256_set1_pd(0.5);
         let first_pixel = (y * sampler.width + x0) as u64;
-        assert!(
-            total <= rngs.len() && total <= us.len() && total <= vs.len(),
-            "room for the row's samples"
-        );
         // The pixel (from the row's first) and the sample of lane 0.
         let (mut p, mut s) = (0, 0);
         let mut i = 0;
@@ -582,9 +580,9 @@ mod avx2 {
             let u = _mm256_add_pd(cell(|l| l.2), offset(cell(|l| l.3), a));
             let v = _mm256_add_pd(_mm256_set1_pd(y as f64), offset(cell(|l| l.4), b));
             let rng = _mm256_add_epi64(state, two);
-            // SAFETY: four places from `i`, within `total` and so within each array (asserted
-            // before the loop); `SampleRng` is a transparent `u64`, and `MaybeUninit` has its
-            // type's layout.
+            // SAFETY: four places from `i`, within `total` and so within each array (as the
+            // caller ensures; `PixelSampler::row` asserts it); `SampleRng` is a transparent
+            // `u64`, and `MaybeUninit` has its type's layout.
             unsafe {
                 _mm256_storeu_si256(rngs.as_mut_ptr().add(i) as *mut __m256i, rng);
                 _mm256_storeu_pd(us.as_mut_ptr().add(i) as *mut f64, u);
