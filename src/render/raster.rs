@@ -269,6 +269,20 @@ impl<'a> Rasterizer<'a> {
     /// Rasterises band `b` into `out`: every sample's stream, position and nearest front face,
     /// for the pixels that some triangle's footprint reaches (the others see nothing).
     pub(super) fn band(&self, b: usize, out: &mut Band) {
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU supports AVX2 (checked).
+            return unsafe { avx2::band(self, b, out) };
+        }
+        self.band_in::<false>(b, out)
+    }
+
+    /// [`Self::band`] in the build of its caller (always inlined into it), taking floors with
+    /// [`f64::floor`] when `ROUND` (one instruction in a build with SSE4.1, a library call
+    /// without) or else with [`floor`]: the same numbers.
+    #[inline(always)]
+    fn band_in<const ROUND: bool>(&self, b: usize, out: &mut Band) {
+        let floor = |x: f64| if ROUND { x.floor() } else { floor(x) };
         let k = &self.k;
         let samples = self.samples;
         let (x0, _, x1, _) = self.rect;
@@ -579,6 +593,17 @@ mod avx2 {
         }
     }
 
+    /// [`super::Rasterizer::band`] compiled for AVX2: the same operations, so the same numbers
+    /// (no product and sum is fused, no sum reordered), in AVX's three-operand forms, with
+    /// SSE4.1's `roundsd` for the floors (≈ 0.9 M a frame on the bench frame, each five
+    /// instructions or so in the baseline build), and the spans' AVX2 tests inlined.
+    ///
+    /// SAFETY (caller): the CPU supports AVX2.
+    #[target_feature(enable = "avx2")]
+    pub(super) unsafe fn band(raster: &super::Rasterizer<'_>, b: usize, out: &mut super::Band) {
+        raster.band_in::<true>(b, out)
+    }
+
     /// [`super::span`] of triangle `t` over its rows' runs `(first, len)` of `lanes`, in one
     /// call: the triangle's constants are set up once, not once a row.
     ///
@@ -700,7 +725,7 @@ mod avx2 {
 }
 
 /// `x.floor()` for the pixel coordinates here (|x| < 2⁶²), without a library call.
-#[inline]
+#[inline(always)]
 fn floor(x: f64) -> f64 {
     let f = x as i64 as f64;
     if f > x { f - 1.0 } else { f }
@@ -910,6 +935,68 @@ mod tests {
             checked += len;
         }
         assert!(checked > 80_000);
+    }
+
+    /// The AVX2 build of a band must give the baseline build's samples bit for bit (its floors
+    /// are `roundsd`, the baseline's a conversion and a compare): every band of the target seen
+    /// from three sides at 1 and 4 samples per pixel, with a camera whose centre and focal
+    /// lengths put the edges off the pixel grid.
+    #[test]
+    fn avx2_band_matches_the_baseline_build() {
+        if !avx2_to_test() {
+            return;
+        }
+        let scene = Scene::new(crate::render::cloudsat());
+        let k = Intrinsics {
+            fx: 701.37,
+            fy: 698.9,
+            cx: 255.7,
+            cy: 250.2,
+            width: 512,
+            height: 512,
+        };
+        let (mut bands, mut samples) = (0, 0);
+        for (eye, spp) in [
+            (Vector3::new(9.0, 2.0, 1.5), 1),
+            (Vector3::new(-4.0, 7.5, -3.0), 4),
+            (Vector3::new(0.5, -3.0, 8.0), 1),
+        ] {
+            let view = crate::render::trace::View::look_at(
+                k,
+                eye,
+                Vector3::zeros(),
+                Vector3::new(0.0, 0.0, -1.0),
+            );
+            let iso = view.target_from_cam.isometry();
+            let rot = iso.rotation.to_rotation_matrix().into_inner();
+            let sampling = Sampling {
+                samples_per_pixel: spp,
+                seed: 9,
+            };
+            let rect = (0, 0, 512, 512);
+            let raster =
+                Rasterizer::new(&scene, &k, &iso.translation.vector, &rot, rect, &sampling)
+                    .expect("the target lies before the camera");
+            let (mut baseline, mut avx) = (Band::default(), Band::default());
+            for b in 0..raster.band_tris.len() {
+                raster.band_in::<false>(b, &mut baseline);
+                // SAFETY: AVX2 was checked above.
+                unsafe { avx2::band(&raster, b, &mut avx) };
+                assert_eq!(baseline.rows, avx.rows, "band {b}'s rows");
+                for yy in 0..raster.band_rows(b).len() {
+                    let (cols, row) = baseline.row(yy);
+                    let (avx_cols, avx_row) = avx.row(yy);
+                    assert_eq!(cols, avx_cols);
+                    for (p, q) in row.iter().zip(avx_row.iter()) {
+                        assert_eq!(format!("{p:?}"), format!("{q:?}"), "band {b}, row {yy}");
+                        samples += 1;
+                    }
+                }
+                bands += 1;
+            }
+        }
+        println!("{bands} bands, {samples} samples alike");
+        assert!(samples > 100_000, "{samples} samples");
     }
 
     /// The AVX2 run must leave every sample with the scalar run's hit, bit for bit: random
