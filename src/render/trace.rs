@@ -531,32 +531,74 @@ mod avx2 {
         );
         let half = _mm256_set1_pd(0.5);
         let first_pixel = (y * sampler.width + x0) as u64;
+        let (steps, steps_pd) = (
+            _mm256_set_epi64x(3, 2, 1, 0),
+            _mm256_set_pd(3.0, 2.0, 1.0, 0.0),
+        );
         // The pixel (from the row's first) and the sample of lane 0.
         let (mut p, mut s) = (0, 0);
         let mut i = 0;
         while i + 4 <= total {
-            // Each lane's pixel index, sample, column and the sample's cell.
-            let l: [(u64, u64, f64, f64, f64); 4] = std::array::from_fn(|_| {
-                let (ci, cj) = sampler.cells[s];
-                let lane = (first_pixel + p as u64, s as u64, (x0 + p) as f64, ci, cj);
-                s += 1;
+            // Each lane's pixel index plus one, sample times GOLDEN, column, and the sample's
+            // cell. At one sample per pixel the four lanes are four pixels of the row (sample
+            // 0, cell (0, 0)); when four divide the samples, four samples of one pixel; else
+            // they are worked out lane by lane.
+            let (pixel1, sample, column, ci, cj);
+            if n == 1 {
+                pixel1 = _mm256_add_epi64(
+                    _mm256_set1_epi64x((first_pixel + p as u64).wrapping_add(1) as i64),
+                    steps,
+                );
+                sample = _mm256_setzero_si256();
+                column = _mm256_add_pd(_mm256_set1_pd((x0 + p) as f64), steps_pd);
+                let (c0, c1) = sampler.cells[0];
+                (ci, cj) = (_mm256_set1_pd(c0), _mm256_set1_pd(c1));
+                p += 4;
+            } else if n % 4 == 0 {
+                pixel1 = _mm256_set1_epi64x((first_pixel + p as u64).wrapping_add(1) as i64);
+                let g = |k: usize| (s + k) as u64;
+                sample = _mm256_set_epi64x(
+                    g(3).wrapping_mul(GOLDEN) as i64,
+                    g(2).wrapping_mul(GOLDEN) as i64,
+                    g(1).wrapping_mul(GOLDEN) as i64,
+                    g(0).wrapping_mul(GOLDEN) as i64,
+                );
+                column = _mm256_set1_pd((x0 + p) as f64);
+                let c = &sampler.cells[s..s + 4];
+                ci = _mm256_set_pd(c[3].0, c[2].0, c[1].0, c[0].0);
+                cj = _mm256_set_pd(c[3].1, c[2].1, c[1].1, c[0].1);
+                s += 4;
                 if s == n {
                     (p, s) = (p + 1, 0);
                 }
-                lane
-            });
-            let pixel_hash = mix64(_mm256_set_epi64x(
-                l[3].0.wrapping_add(1) as i64,
-                l[2].0.wrapping_add(1) as i64,
-                l[1].0.wrapping_add(1) as i64,
-                l[0].0.wrapping_add(1) as i64,
-            ));
-            let sample = _mm256_set_epi64x(
-                l[3].1.wrapping_mul(GOLDEN) as i64,
-                l[2].1.wrapping_mul(GOLDEN) as i64,
-                l[1].1.wrapping_mul(GOLDEN) as i64,
-                l[0].1.wrapping_mul(GOLDEN) as i64,
-            );
+            } else {
+                let l: [(u64, u64, f64, f64, f64); 4] = std::array::from_fn(|_| {
+                    let (ci, cj) = sampler.cells[s];
+                    let lane = (first_pixel + p as u64, s as u64, (x0 + p) as f64, ci, cj);
+                    s += 1;
+                    if s == n {
+                        (p, s) = (p + 1, 0);
+                    }
+                    lane
+                });
+                pixel1 = _mm256_set_epi64x(
+                    l[3].0.wrapping_add(1) as i64,
+                    l[2].0.wrapping_add(1) as i64,
+                    l[1].0.wrapping_add(1) as i64,
+                    l[0].0.wrapping_add(1) as i64,
+                );
+                sample = _mm256_set_epi64x(
+                    l[3].1.wrapping_mul(GOLDEN) as i64,
+                    l[2].1.wrapping_mul(GOLDEN) as i64,
+                    l[1].1.wrapping_mul(GOLDEN) as i64,
+                    l[0].1.wrapping_mul(GOLDEN) as i64,
+                );
+                let lane = |f: fn(&(u64, u64, f64, f64, f64)) -> f64| {
+                    _mm256_set_pd(f(&l[3]), f(&l[2]), f(&l[1]), f(&l[0]))
+                };
+                (column, ci, cj) = (lane(|l| l.2), lane(|l| l.3), lane(|l| l.4));
+            }
+            let pixel_hash = mix64(pixel1);
             let state = mix64(_mm256_xor_si256(
                 _mm256_xor_si256(seed_hash, pixel_hash),
                 sample,
@@ -565,9 +607,6 @@ mod avx2 {
                 uniform(_mm256_add_epi64(state, one)),
                 uniform(_mm256_add_epi64(state, two)),
             );
-            let cell = |f: fn(&(u64, u64, f64, f64, f64)) -> f64| {
-                _mm256_set_pd(f(&l[3]), f(&l[2]), f(&l[1]), f(&l[0]))
-            };
             // The jitter as `jitter` takes it: `(cell + draw)·(1/m) − ½`, or over `m`.
             let offset = |c: __m256d, draw: __m256d| {
                 let x = _mm256_add_pd(c, draw);
@@ -577,8 +616,8 @@ mod avx2 {
                 };
                 _mm256_sub_pd(x, half)
             };
-            let u = _mm256_add_pd(cell(|l| l.2), offset(cell(|l| l.3), a));
-            let v = _mm256_add_pd(_mm256_set1_pd(y as f64), offset(cell(|l| l.4), b));
+            let u = _mm256_add_pd(column, offset(ci, a));
+            let v = _mm256_add_pd(_mm256_set1_pd(y as f64), offset(cj, b));
             let rng = _mm256_add_epi64(state, two);
             // SAFETY: four places from `i`, within `total` and so within each array (as the
             // caller ensures; `PixelSampler::row` asserts it); `SampleRng` is a transparent
