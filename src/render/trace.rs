@@ -554,7 +554,7 @@ mod avx2 {
                 let (c0, c1) = sampler.cells[0];
                 (ci, cj) = (_mm256_set1_pd(c0), _mm256_set1_pd(c1));
                 p += 4;
-            } else if n % 4 == 0 {
+            } else if n.is_multiple_of(4) {
                 pixel1 = _mm256_set1_epi64x((first_pixel + p as u64).wrapping_add(1) as i64);
                 let g = |k: usize| (s + k) as u64;
                 sample = _mm256_set_epi64x(
