@@ -7,6 +7,32 @@
 //! job (same mesh, camera, Sun, resolution and samples, direct light only) and writes the ratio.
 //! The goal: ≥ 10 VIS frames/s at 1 spp, and ≥ 20× Cycles.
 //!
+//! 2026-12-24, at ec9f9ce, on another 2-core AMD EPYC (1 MiB L2 a core, AVX-512; quieter and
+//! faster than the machines below: Cycles' 1-spp render 148–163 ms where it was 227–436 ms).
+//! Since 634296d: a band rasterised in an AVX2 build of its own (its floors `roundsd`), and a
+//! row's sample streams built as vectors at once at 1 spp and when four divide the samples;
+//! images bit-identical. callgrind (one thread, Sun only, 1 spp) per frame: 198.1 M → 183.7 M
+//! instructions; of them rasterising 51.1 M (the rows' sample streams 9.2 M), the shadow grid
+//! 19.3 M and the rest of the lights' set-up 5.0 M, projecting and sorting into bands 8.3 M,
+//! shading 100 M (shadow queries 25.9 M, the Sun-disc samples 6.6 M). Set-up at 2 threads:
+//! 1.13 ms of a 7.5 ms frame. `ci/bench-render-paired` (this bench's Sun-only row and one warm
+//! Cycles job in turn, each ratio against the bench's runs on either side of it):
+//!
+//! | VIS 1024², Sun only | vistir | Cycles warm | Cycles / vistir |
+//! |---|---|---|---|
+//! | 1 spp, 12 rounds | 6.94–8.04 ms | 151–163 ms | 20.0–22.6×, median 21.7×, 11 of 12 at 20× or more |
+//! | 1 spp, 24 more rounds | 6.90–7.84 ms | 148–160 ms | 19.9–22.3×, median 21.3×, 23 of 24 at 20× or more |
+//! | 4 spp, 6 rounds | 20.14–21.62 ms | 559–580 ms | 27.2–28.3×, median 27.5×, all 6 |
+//! | 1 spp, `ci/bench-report` pass | 6.1 ms | 133 ms (cold 148 ms) | 21.9× (cold 24.4×) |
+//! | 4 spp, `ci/bench-report` pass | 17.0 ms | 479 ms (cold 497 ms) | 28.2× (cold 29.2×) |
+//!
+//! With the Earth's albedo (which Cycles' job lacks) the pass measured 8.8 ms and 22.6 ms
+//! (113 and 44 frames/s). At 1 spp the two rounds under 20× (19.96× and 19.9×) are rounds where
+//! the bench's run on one side was ≈ 8 % slower than usual; on the previous machine 12 paired
+//! rounds of ec9f9ce (the profiling harness in place of this bench) gave a median 21.5×
+//! (Cycles 242–425 ms). So the goal holds at 1 spp by ≈ 7 % (≈ 21.5×, 34 of 36 rounds) and at
+//! 4 spp by ≈ 37 %.
+//!
 //! Measured 2026-12-23 (second session) on a 2-core AMD EPYC (512 KiB L2 a core). In each pass
 //! this bench and Cycles 3.4.1 ran back to back on the same jobs. Times are criterion's medians;
 //! Cycles' are medians of its renders. "Sun only" is the same frame with the Earth's albedo off:

@@ -5,15 +5,15 @@
 //!
 //! **Speed**: `benches/render.rs` holds the measured frame times and the ratios against Blender
 //! Cycles on the same jobs (VIS 1024² of `15m-range` frame 0, ≈ 229k target pixels, 2 cores).
-//! Where a 1-spp frame's work goes (valgrind, one thread, ≈ 293 M instructions): shading ≈ 39 %
-//! (the Sun's and the Earth albedo's shadow queries ≈ 24 %, a point above its cell's highest
-//! blocker being lit without a test and most shadowed points stopped by the thread's last
-//! blocker; the rest GGX, the per-triangle light, the disc sample), rasterising ≈ 28 % (the rows'
-//! spans, the samples' draws, the edge and depth tests of the target's ≈ 18k small triangles),
-//! the two shadow grids and the triangles' light ≈ 14 %, projecting the mesh and sorting it into
-//! bands ≈ 2.5 %. The renderer runs best with an allocator that keeps freed pages (the `vistir`
-//! binary uses mimalloc): a frame's buffers are ≈ 20 MB, and fresh pages each frame cost ≈ 12 %
-//! of its CPU time in page faults.
+//! Where a 1-spp frame's work goes (valgrind, one thread, Sun only, ≈ 184 M instructions):
+//! shading ≈ 54 % (the shadow queries ≈ 14 %, a point above its cell's highest blocker being lit
+//! without a test and most shadowed points stopped by the thread's last blocker; the Sun-disc
+//! samples ≈ 4 %; the rest GGX, the per-triangle light, the writes), rasterising ≈ 28 % (the
+//! rows' spans, the samples' streams, the edge and depth tests of the target's ≈ 18k small
+//! triangles), the Sun's shadow grid ≈ 10.5 % and the triangles' light ≈ 3 %, projecting the
+//! mesh and sorting it into bands ≈ 4.5 %. The renderer runs best with an allocator that keeps
+//! freed pages (the `vistir` binary uses mimalloc): a frame's buffers are ≈ 20 MB, and fresh
+//! pages each frame cost ≈ 12 % of its CPU time in page faults.
 pub mod bvh;
 pub mod cycles;
 pub mod earth;
