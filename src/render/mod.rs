@@ -42,6 +42,22 @@ pub fn perpendicular_pair(
     (u, axis.cross(&u))
 }
 
+/// Whether this CPU runs the AVX2 paths, for a test of them to go on: on a CPU without, it
+/// prints that `what` goes untested, and fails under `CI=true` (where the vector code must be
+/// checked).
+#[cfg(all(test, target_arch = "x86_64"))]
+pub(crate) fn avx2_to_test(what: &str) -> bool {
+    let avx2 = std::arch::is_x86_feature_detected!("avx2");
+    if !avx2 {
+        assert!(
+            !std::env::var("CI").is_ok_and(|v| v == "true"),
+            "CI=true and this machine has no AVX2: {what} went untested"
+        );
+        println!("skipped: this CPU has no AVX2, so {what} goes untested");
+    }
+    avx2
+}
+
 pub use mesh::{
     EmissionTexture, Link, Material, Mesh, Part, TargetModel, ThermalOptics, Triangle, VisOptics,
 };

@@ -277,12 +277,13 @@ impl<'a> Rasterizer<'a> {
         self.band_in::<false>(b, out)
     }
 
-    /// [`Self::band`] in the build of its caller (always inlined into it), taking floors with
-    /// [`f64::floor`] when `ROUND` (one instruction in a build with SSE4.1, a library call
-    /// without) or else with [`floor`]: the same numbers.
+    /// [`Self::band`] in the build of its caller (always inlined into it). With `AVX2` (only
+    /// inside [`avx2::band`], so on a CPU that has it) the floors are [`f64::floor`] (one
+    /// instruction with SSE4.1) and the rays' directions and the spans are the AVX2 ones; else
+    /// the floors are [`floor`] and the rest scalar: the same numbers either way.
     #[inline(always)]
-    fn band_in<const ROUND: bool>(&self, b: usize, out: &mut Band) {
-        let floor = |x: f64| if ROUND { x.floor() } else { floor(x) };
+    fn band_in<const AVX2: bool>(&self, b: usize, out: &mut Band) {
+        let floor = |x: f64| if AVX2 { x.floor() } else { floor(x) };
         let k = &self.k;
         let samples = self.samples;
         let (x0, _, x1, _) = self.rect;
@@ -388,13 +389,11 @@ impl<'a> Rasterizer<'a> {
         // same correctly rounded results), where in the loop above each waited on its sample's
         // hashes.
         let len = out.us.len();
-        #[cfg(target_arch = "x86_64")]
-        let avx2 = std::arch::is_x86_feature_detected!("avx2");
         let positions = (&out.us[..], &out.vs[..]);
         let rays = (&mut out.dxs, &mut out.dys, &mut out.inv_lens);
         #[cfg(target_arch = "x86_64")]
-        if avx2 {
-            // SAFETY: the CPU supports AVX2 (checked above).
+        if AVX2 {
+            // SAFETY: `AVX2` only in a build for a CPU that supports it.
             unsafe { avx2::directions(k, positions, rays) };
         } else {
             directions(k, positions, rays);
@@ -438,8 +437,8 @@ impl<'a> Rasterizer<'a> {
         for rows in spans.chunk_by(|a, b| a.0 == b.0) {
             let t = &self.tris[rows[0].0 as usize];
             #[cfg(target_arch = "x86_64")]
-            if avx2 {
-                // SAFETY: the CPU supports AVX2 (checked above).
+            if AVX2 {
+                // SAFETY: `AVX2` only in a build for a CPU that supports it.
                 unsafe { avx2::spans(t, rows.iter().map(place), &mut lanes) };
                 continue;
             }
@@ -885,26 +884,12 @@ mod tests {
         }
     }
 
-    /// Whether this CPU runs the AVX2 paths, for a test of them to go on; on a CPU without, a
-    /// test skips with a printed reason, and fails under `CI=true`.
-    fn avx2_to_test() -> bool {
-        let avx2 = std::arch::is_x86_feature_detected!("avx2");
-        if !avx2 {
-            assert!(
-                !std::env::var("CI").is_ok_and(|v| v == "true"),
-                "CI=true and this machine has no AVX2: the vector path went untested"
-            );
-            println!("skipped: this CPU has no AVX2");
-        }
-        avx2
-    }
-
     /// The AVX build of the rays' directions must give the SSE2 build's numbers bit for bit:
     /// random sample positions over a 1024² image and beyond, every length from 0 to 40 (the
     /// vector loops' tails), and a camera whose focal lengths are not powers of two.
     #[test]
     fn avx_directions_match_the_baseline_build() {
-        if !avx2_to_test() {
+        if !crate::render::avx2_to_test("the AVX2 directions") {
             return;
         }
         let mut rng = ChaCha8Rng::seed_from_u64(22);
@@ -938,12 +923,13 @@ mod tests {
     }
 
     /// The AVX2 build of a band must give the baseline build's samples bit for bit (its floors
-    /// are `roundsd`, the baseline's a conversion and a compare): every band of the target seen
-    /// from three sides at 1 and 4 samples per pixel, with a camera whose centre and focal
-    /// lengths put the edges off the pixel grid.
+    /// `roundsd`, its rays' directions and spans the AVX2 ones; the baseline's floors a
+    /// conversion and a compare, the rest scalar): every band of the target seen from three
+    /// sides at 1 and 4 samples per pixel, with a camera whose centre and focal lengths put the
+    /// edges off the pixel grid.
     #[test]
     fn avx2_band_matches_the_baseline_build() {
-        if !avx2_to_test() {
+        if !crate::render::avx2_to_test("the AVX2 band") {
             return;
         }
         let scene = Scene::new(crate::render::cloudsat());
@@ -1006,7 +992,7 @@ mod tests {
     /// take: they must come back as they were.
     #[test]
     fn avx2_span_matches_the_scalar_span() {
-        if !avx2_to_test() {
+        if !crate::render::avx2_to_test("the AVX2 spans") {
             return;
         }
         let mut rng = ChaCha8Rng::seed_from_u64(21);

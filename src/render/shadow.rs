@@ -14,11 +14,12 @@
 //! climb a ray needs to drift across from the cell to the triangle's bounds (`1/tan` metres of
 //! climb per metre across: a cell that only the widening reaches lists the triangle far below
 //! its top; on the bench frame this took a quarter of the lit points' list scans), and per cell
-//! the highest of these. A point is shadowed exactly when one of its cell's triangles that
-//! reaches above it (by more than the start offset) meets its ray, by the same `f32` Möller–Trumbore test the hierarchy uses; so the answer is the
-//! hierarchy's (`tests::grid_answers_as_the_hierarchy`: no disagreement in 27,149 rays), and a
-//! point above its cell's highest blocker is lit without reading the list (8,882 of 15,143 lit
-//! points in `tests::clear_is_never_said_of_a_shadowed_point`). Neighbouring points are mostly
+//! the highest of these. A point is shadowed exactly when one of its cell's triangles that reaches
+//! above it (by more than the start offset) meets its ray, by the same `f32` Möller–Trumbore test
+//! the hierarchy uses; so the answer is the hierarchy's (`tests::grid_answers_as_the_hierarchy`: no
+//! disagreement in 27,149 rays), and a point above its cell's highest blocker is lit without
+//! reading the list (8,882 of 15,143 lit points in
+//! `tests::clear_is_never_said_of_a_shadowed_point`). Neighbouring points are mostly
 //! shadowed by the same triangle, so the caller's last blocker is tried first
 //! (`CellQuery::occluded`; 75.6k of a VIS frame's 99k shadowed queries ended there, counted
 //! with 384 cells). A whole triangle whose lowest point lies above every cell it reaches is lit
@@ -390,10 +391,10 @@ impl Footprint {
 
     /// The highest `w` the triangle reaches over the cells of row `j` from column `i0` on,
     /// each widened by the footprint's `drift` (where a ray from the cell may go to reach it):
-    /// `(first, step)`, the height over column `i0 + n` being at most `first + n·step` (and never above the triangle's
-    /// highest corner, [`Self::height`]). The plane's maximum over a widened cell is at one of
-    /// its corners; the sums' rounding (the step's included, over a row's few hundred cells
-    /// at most) is far below [`HEIGHT_SLACK_M`].
+    /// `(first, step)`, the height over column `i0 + n` being at most `first + n·step` (and never
+    /// above the triangle's highest corner, [`Self::height`]). The plane's maximum over a widened
+    /// cell is at one of its corners; the sums' rounding (the step's included, over a row's few
+    /// hundred cells at most) is far below [`HEIGHT_SLACK_M`].
     fn row_heights(&self, i0: usize, j: usize, g: &Geometry) -> (f64, f64) {
         match self.plane {
             Some((gu, gv, h)) => {

@@ -923,6 +923,9 @@ mod tests {
     /// (so every tail after the groups of four), anywhere in images of several widths.
     #[test]
     fn a_rows_samples_are_the_samples_one_by_one() {
+        // Without AVX2 the scalar row is still compared (and the vector one said untested).
+        #[cfg(target_arch = "x86_64")]
+        crate::render::avx2_to_test("the AVX2 row");
         let mut rng = ChaCha8Rng::seed_from_u64(11);
         let mut compared = 0;
         for n in [1, 2, 3, 4, 5, 9, 16] {
